@@ -1,0 +1,218 @@
+//! The `[coupling]` section: scheme, accelerator, convergence test, timeouts.
+
+use super::{Check, SceneError};
+use serde::Deserialize;
+
+/// How the two solvers are combined within a time step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scheme {
+    /// Block Gauss–Seidel iteration to convergence in every step (the paper's method).
+    Implicit,
+    /// Conventional serial staggered (CSS): one fluid and one structure solve per step.
+    Explicit,
+}
+
+/// What to do when a step reaches `max_iterations` without converging.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OnMaxIterations {
+    /// Stop the run with an error naming the step, iteration and residual (default).
+    Fail,
+    /// Accept the step, log a warning and mark it unconverged in `coupling.csv`.
+    Continue,
+}
+
+/// The accelerator that turns the unrelaxed structural velocity into the next iterate.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Accelerator {
+    /// Plain block Gauss–Seidel: u ← ũ.
+    None,
+    /// Constant under-relaxation u ← u + ω r. Converges on the added-mass model when
+    /// ω < 2 / (1 + μ_max).
+    Constant { omega: f64 },
+    /// Aitken's dynamic relaxation (paper eq. 45, sign-corrected residual).
+    Aitken {
+        /// ω⁰, used in the first iteration of every step (default 0.1, the paper's value).
+        #[serde(default = "default_initial_omega")]
+        initial: f64,
+        /// |ω| is clamped to this bound (default 2).
+        #[serde(default = "default_omega_bound")]
+        bound: f64,
+        /// If true (default false), the first iteration of a step uses
+        /// min(initial, |ω of the last step|) instead of `initial`.
+        #[serde(default)]
+        reuse_last_step: bool,
+    },
+}
+
+fn default_initial_omega() -> f64 {
+    0.1
+}
+fn default_omega_bound() -> f64 {
+    2.0
+}
+
+impl Default for Accelerator {
+    fn default() -> Self {
+        Accelerator::Aitken {
+            initial: default_initial_omega(),
+            bound: default_omega_bound(),
+            reuse_last_step: false,
+        }
+    }
+}
+
+/// How the convergence measures are combined.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Require {
+    /// Converged when any configured measure is met (e.g. relative, with an absolute floor).
+    #[default]
+    Any,
+    /// Converged only when all configured measures are met.
+    All,
+}
+
+/// Convergence test on the residual r = ũ − u of the fictitious-particle velocities.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Convergence {
+    /// ‖r^l‖ / ‖r^1‖ < relative (the paper: 1e-3). Default 1e-3.
+    #[serde(default = "default_relative")]
+    pub relative: Option<f64>,
+    /// RMS of r over all components < absolute (m/s). Default: not used.
+    #[serde(default)]
+    pub absolute: Option<f64>,
+    /// Combine the measures with `any` (default) or `all`.
+    #[serde(default)]
+    pub require: Require,
+}
+
+fn default_relative() -> Option<f64> {
+    Some(1e-3)
+}
+
+impl Default for Convergence {
+    fn default() -> Self {
+        Self { relative: default_relative(), absolute: None, require: Require::Any }
+    }
+}
+
+/// Timeouts that detect a participant that is gone or hangs.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Timeouts {
+    /// Seconds to wait for all participants to connect and complete the handshake. Default 60.
+    #[serde(default = "default_startup")]
+    pub startup: f64,
+    /// Seconds to wait for one reply of a live peer before declaring it hung. Default 600.
+    #[serde(default = "default_reply")]
+    pub reply: f64,
+}
+
+fn default_startup() -> f64 {
+    60.0
+}
+fn default_reply() -> f64 {
+    600.0
+}
+
+impl Default for Timeouts {
+    fn default() -> Self {
+        Self { startup: default_startup(), reply: default_reply() }
+    }
+}
+
+/// The `[coupling]` section.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Coupling {
+    /// `implicit` (default) or `explicit` (CSS).
+    #[serde(default = "default_scheme")]
+    pub scheme: Scheme,
+    /// At least this many iterations per step (default 1).
+    #[serde(default = "default_min_iterations")]
+    pub min_iterations: u32,
+    /// At most this many iterations per step (default 100).
+    #[serde(default = "default_max_iterations")]
+    pub max_iterations: u32,
+    /// `fail` (default) or `continue` when `max_iterations` is reached.
+    #[serde(default = "default_on_max")]
+    pub on_max_iterations: OnMaxIterations,
+    #[serde(default)]
+    pub accelerator: Accelerator,
+    #[serde(default)]
+    pub convergence: Convergence,
+    /// The run is declared divergent (error, non-zero exit) when the RMS interface velocity
+    /// exceeds this value (m/s). Default: only non-finite values are an error.
+    #[serde(default)]
+    pub velocity_limit: Option<f64>,
+    #[serde(default)]
+    pub timeouts: Timeouts,
+}
+
+fn default_scheme() -> Scheme {
+    Scheme::Implicit
+}
+fn default_min_iterations() -> u32 {
+    1
+}
+fn default_max_iterations() -> u32 {
+    100
+}
+fn default_on_max() -> OnMaxIterations {
+    OnMaxIterations::Fail
+}
+
+impl Default for Coupling {
+    fn default() -> Self {
+        Self {
+            scheme: default_scheme(),
+            min_iterations: default_min_iterations(),
+            max_iterations: default_max_iterations(),
+            on_max_iterations: default_on_max(),
+            accelerator: Accelerator::default(),
+            convergence: Convergence::default(),
+            velocity_limit: None,
+            timeouts: Timeouts::default(),
+        }
+    }
+}
+
+impl Coupling {
+    pub(crate) fn validate(&self, check: &Check) -> Result<(), SceneError> {
+        check.within_int("coupling.max_iterations", self.max_iterations.into(), 1, 100_000)?;
+        check.within_int(
+            "coupling.min_iterations",
+            self.min_iterations.into(),
+            1,
+            self.max_iterations.into(),
+        )?;
+        match &self.accelerator {
+            Accelerator::None => {}
+            Accelerator::Constant { omega } => check.within("coupling.accelerator.omega", *omega, 1e-6, 2.0)?,
+            Accelerator::Aitken { initial, bound, .. } => {
+                check.within("coupling.accelerator.initial", *initial, 1e-6, 2.0)?;
+                check.within("coupling.accelerator.bound", *bound, *initial, 100.0)?;
+            }
+        }
+        let c = &self.convergence;
+        if c.relative.is_none() && c.absolute.is_none() {
+            return Err(check.error("coupling.convergence", "needs `relative`, `absolute` or both"));
+        }
+        if let Some(r) = c.relative {
+            check.within("coupling.convergence.relative", r, 1e-14, 1.0)?;
+        }
+        if let Some(a) = c.absolute {
+            check.positive("coupling.convergence.absolute", a)?;
+        }
+        if let Some(v) = self.velocity_limit {
+            check.positive("coupling.velocity_limit", v)?;
+        }
+        check.positive("coupling.timeouts.startup", self.timeouts.startup)?;
+        check.positive("coupling.timeouts.reply", self.timeouts.reply)?;
+        Ok(())
+    }
+}
