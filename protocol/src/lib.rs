@@ -6,3 +6,6 @@
 //! volumes, masses) are per unit depth of 1 m.
 
 pub mod scene;
+pub mod handler;
+
+pub use handler::{FluidHandler, Geometry, HandlerError, StepInfo, StructureHandler, FLAG_FREE_SIDE};
