@@ -58,11 +58,21 @@ pub trait StructureHandler {
     /// One coupling iteration from the state at the start of the step: read the fluid force
     /// on every fictitious particle (N; N per unit depth in 2D), write the velocity of every
     /// fictitious particle at t^{n+1} (m/s). Both slices have `count × dimension` entries.
-    fn iterate(&mut self, info: &StepInfo, forces: &[f64], velocities: &mut [f64]) -> Result<(), HandlerError>;
+    fn iterate(
+        &mut self,
+        info: &StepInfo,
+        forces: &[f64],
+        velocities: &mut [f64],
+    ) -> Result<(), HandlerError>;
 
     /// Accept the last iteration as the state at `info.time`; write the particle positions
     /// (`count × dimension`) and volumes (`count`) at t^{n+1}.
-    fn accept(&mut self, info: &StepInfo, positions: &mut [f64], volumes: &mut [f64]) -> Result<(), HandlerError>;
+    fn accept(
+        &mut self,
+        info: &StepInfo,
+        positions: &mut [f64],
+        volumes: &mut [f64],
+    ) -> Result<(), HandlerError>;
 
     /// The run ends normally: flush outputs.
     fn finish(&mut self) -> Result<(), HandlerError>;
@@ -77,7 +87,12 @@ pub trait FluidHandler {
     /// One coupling iteration from (xⁿ, uⁿ): impose `velocities` (m/s, `count × dimension`)
     /// on the fictitious particles, solve the fluid step, write the force on every fictitious
     /// particle (N; N per unit depth in 2D, paper eq. 36).
-    fn iterate(&mut self, info: &StepInfo, velocities: &[f64], forces: &mut [f64]) -> Result<(), HandlerError>;
+    fn iterate(
+        &mut self,
+        info: &StepInfo,
+        velocities: &[f64],
+        forces: &mut [f64],
+    ) -> Result<(), HandlerError>;
 
     /// Accept the last iteration as the state at `info.time`. `velocities` are the accepted
     /// fictitious velocities; `positions` and `volumes` are the structure's fictitious

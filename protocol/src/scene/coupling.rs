@@ -96,7 +96,11 @@ fn default_relative() -> Option<f64> {
 
 impl Default for Convergence {
     fn default() -> Self {
-        Self { relative: default_relative(), absolute: None, require: Require::Any }
+        Self {
+            relative: default_relative(),
+            absolute: None,
+            require: Require::Any,
+        }
     }
 }
 
@@ -121,7 +125,10 @@ fn default_reply() -> f64 {
 
 impl Default for Timeouts {
     fn default() -> Self {
-        Self { startup: default_startup(), reply: default_reply() }
+        Self {
+            startup: default_startup(),
+            reply: default_reply(),
+        }
     }
 }
 
@@ -183,7 +190,12 @@ impl Default for Coupling {
 
 impl Coupling {
     pub(crate) fn validate(&self, check: &Check) -> Result<(), SceneError> {
-        check.within_int("coupling.max_iterations", self.max_iterations.into(), 1, 100_000)?;
+        check.within_int(
+            "coupling.max_iterations",
+            self.max_iterations.into(),
+            1,
+            100_000,
+        )?;
         check.within_int(
             "coupling.min_iterations",
             self.min_iterations.into(),
@@ -192,7 +204,9 @@ impl Coupling {
         )?;
         match &self.accelerator {
             Accelerator::None => {}
-            Accelerator::Constant { omega } => check.within("coupling.accelerator.omega", *omega, 1e-6, 2.0)?,
+            Accelerator::Constant { omega } => {
+                check.within("coupling.accelerator.omega", *omega, 1e-6, 2.0)?
+            }
             Accelerator::Aitken { initial, bound, .. } => {
                 check.within("coupling.accelerator.initial", *initial, 1e-6, 2.0)?;
                 check.within("coupling.accelerator.bound", *bound, *initial, 100.0)?;
@@ -200,7 +214,10 @@ impl Coupling {
         }
         let c = &self.convergence;
         if c.relative.is_none() && c.absolute.is_none() {
-            return Err(check.error("coupling.convergence", "needs `relative`, `absolute` or both"));
+            return Err(check.error(
+                "coupling.convergence",
+                "needs `relative`, `absolute` or both",
+            ));
         }
         if let Some(r) = c.relative {
             check.within("coupling.convergence.relative", r, 1e-14, 1.0)?;

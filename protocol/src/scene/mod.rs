@@ -33,7 +33,13 @@ impl fmt::Display for SceneError {
         if self.key.is_empty() {
             write!(f, "{}: {}", self.file.display(), self.message)
         } else {
-            write!(f, "{}: key `{}`: {}", self.file.display(), self.key, self.message)
+            write!(
+                f,
+                "{}: key `{}`: {}",
+                self.file.display(),
+                self.key,
+                self.message
+            )
         }
     }
 }
@@ -53,7 +59,11 @@ impl Check {
 
     /// An error for `key` with a free-form message.
     pub fn error(&self, key: impl Into<String>, message: impl Into<String>) -> SceneError {
-        SceneError { file: self.file.clone(), key: key.into(), message: message.into() }
+        SceneError {
+            file: self.file.clone(),
+            key: key.into(),
+            message: message.into(),
+        }
     }
 
     /// `value` must be finite and strictly positive.
@@ -88,7 +98,10 @@ impl Check {
         if (lo..=hi).contains(&value) {
             Ok(())
         } else {
-            Err(self.error(key, format!("must be an integer in [{lo}, {hi}] (got {value})")))
+            Err(self.error(
+                key,
+                format!("must be an integer in [{lo}, {hi}] (got {value})"),
+            ))
         }
     }
 
@@ -97,7 +110,10 @@ impl Check {
         if value.len() != dimension {
             return Err(self.error(
                 key,
-                format!("must have {dimension} components, one per dimension (got {})", value.len()),
+                format!(
+                    "must have {dimension} components, one per dimension (got {})",
+                    value.len()
+                ),
             ));
         }
         if let Some(bad) = value.iter().find(|v| !v.is_finite()) {
@@ -159,7 +175,11 @@ fn default_progress_seconds() -> f64 {
 
 impl Default for Output {
     fn default() -> Self {
-        Self { directory: None, fields_every: 0, progress_seconds: default_progress_seconds() }
+        Self {
+            directory: None,
+            fields_every: 0,
+            progress_seconds: default_progress_seconds(),
+        }
     }
 }
 
@@ -198,15 +218,19 @@ impl Scene {
     /// As [`Scene::load`], from text already in memory (`path` is used in messages).
     pub fn parse(text: &str, path: &Path, overrides: &[String]) -> Result<Scene, SceneError> {
         let check = Check::new(path);
-        let mut table: toml::Table =
-            text.parse().map_err(|e: toml::de::Error| check.error("", format!("not valid TOML: {e}")))?;
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| check.error("", format!("not valid TOML: {e}")))?;
         for item in overrides {
             apply_override(&mut table, item).map_err(|m| check.error(item.clone(), m))?;
         }
         let deserializer = toml::Value::Table(table);
         let mut scene: Scene = serde_path_to_error::deserialize(deserializer).map_err(|e| {
             let key = e.path().to_string();
-            check.error(if key == "." { String::new() } else { key }, e.into_inner().to_string())
+            check.error(
+                if key == "." { String::new() } else { key },
+                e.into_inner().to_string(),
+            )
         })?;
         scene.path = path.to_path_buf();
         scene.validate(&check)?;
@@ -238,7 +262,9 @@ impl Scene {
 
     /// The `[fluid]` section, or an error naming the file if the scene has none.
     pub fn fluid(&self) -> Result<&Fluid, SceneError> {
-        self.fluid.as_ref().ok_or_else(|| Check::new(&self.path).error("fluid", "section missing"))
+        self.fluid
+            .as_ref()
+            .ok_or_else(|| Check::new(&self.path).error("fluid", "section missing"))
     }
 
     /// The `[structure]` section, or an error naming the file if the scene has none.
@@ -257,7 +283,10 @@ impl Scene {
 
     /// Output directory: the scene's, or `out/<name>`.
     pub fn output_directory(&self) -> PathBuf {
-        self.output.directory.clone().unwrap_or_else(|| PathBuf::from("out").join(&self.scene.name))
+        self.output
+            .directory
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("out").join(&self.scene.name))
     }
 }
 
@@ -294,14 +323,19 @@ fn apply_override(table: &mut toml::Table, item: &str) -> Result<(), String> {
 /// The child `part` of a table (created when missing) or the element of an array.
 fn child<'v>(value: &'v mut toml::Value, part: &str) -> Result<&'v mut toml::Value, String> {
     match value {
-        toml::Value::Table(t) => {
-            Ok(t.entry(part.to_string()).or_insert_with(|| toml::Value::Table(Default::default())))
-        }
+        toml::Value::Table(t) => Ok(t
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(Default::default()))),
         toml::Value::Array(a) => {
-            let i: usize = part.parse().map_err(|_| format!("`{part}` is not an array index"))?;
+            let i: usize = part
+                .parse()
+                .map_err(|_| format!("`{part}` is not an array index"))?;
             let len = a.len();
-            a.get_mut(i).ok_or_else(|| format!("index {i} out of range (the array has {len})"))
+            a.get_mut(i)
+                .ok_or_else(|| format!("index {i} out of range (the array has {len})"))
         }
-        _ => Err(format!("cannot set `{part}`: its parent is not a table or an array")),
+        _ => Err(format!(
+            "cannot set `{part}`: its parent is not a table or an array"
+        )),
     }
 }

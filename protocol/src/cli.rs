@@ -1,0 +1,55 @@
+//! Command-line options and logging shared by the three executables.
+
+use crate::scene::{Scene, SceneError};
+use clap::Args;
+use std::path::PathBuf;
+
+/// Options every executable takes.
+#[derive(Debug, Clone, Args)]
+pub struct CommonArgs {
+    /// Scene file (TOML).
+    #[arg(long, value_name = "FILE")]
+    pub scene: PathBuf,
+    /// Override a scene value, e.g. `--set time.end=0.1` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    /// Output directory (default: the scene's `output.directory`, else `out/<scene name>`).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Run id shared by the three processes of one run; names the shared-memory services.
+    #[arg(long, value_name = "ID", env = "FSI_RUN_ID")]
+    pub run_id: Option<String>,
+}
+
+impl CommonArgs {
+    /// Loads and validates the scene with the overrides.
+    pub fn load_scene(&self) -> Result<Scene, SceneError> {
+        Scene::load(&self.scene, &self.overrides)
+    }
+
+    /// The output directory: `--out`, else the scene's.
+    pub fn output_directory(&self, scene: &Scene) -> PathBuf {
+        self.out.clone().unwrap_or_else(|| scene.output_directory())
+    }
+
+    /// The run id, or an error telling how to give one.
+    pub fn require_run_id(&self) -> Result<&str, String> {
+        self.run_id
+            .as_deref()
+            .ok_or_else(|| "a coupled run needs --run-id ID (or FSI_RUN_ID)".to_string())
+    }
+}
+
+/// Logs to stderr through `tracing`; `RUST_LOG` overrides the default level `info`. Every
+/// line carries the process role so that the three interleaved logs can be told apart.
+pub fn init_logging(role: &str) {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .compact()
+        .try_init();
+    tracing::debug!(role, "logging initialised");
+}

@@ -1,0 +1,714 @@
+//! The message loops that run a [`FluidHandler`] or a [`StructureHandler`] as a participant,
+//! and the coupler's side of the exchange ([`CouplerLink`]).
+//!
+//! Sequence of one step (see `PROTOCOL.md`): coupler → Iterate(u) → fluid → Iterate(f) →
+//! structure → Iterate(ũ) → coupler, repeated; then coupler → AcceptStep(u) → structure →
+//! AcceptStep(x, V) → fluid → AcceptStep → coupler.
+
+use crate::handler::{FluidHandler, Geometry, HandlerError, StepInfo, StructureHandler};
+use crate::transport::{Endpoint, Received, Timeouts, TransportError};
+use crate::wire::{Command, Header, PROTOCOL_VERSION, Role, Status};
+use std::fmt;
+use std::time::Instant;
+
+/// Why a participant stopped with an error.
+#[derive(Debug)]
+pub enum DriverError {
+    Transport(TransportError),
+    /// The handshake was refused (by this process or by a peer).
+    Refused {
+        status: Status,
+        text: String,
+    },
+    /// The solver failed.
+    Solver {
+        role: Role,
+        step: u64,
+        iteration: u64,
+        message: String,
+    },
+    /// A buffer held NaN or infinity.
+    NonFinite {
+        role: Role,
+        what: &'static str,
+        step: u64,
+        iteration: u64,
+        index: usize,
+    },
+    /// A message broke the contract.
+    Protocol(String),
+}
+
+impl fmt::Display for DriverError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            DriverError::Transport(e) => write!(f, "{e}"),
+            DriverError::Refused { status, text } => {
+                write!(f, "handshake refused ({status:?}): {text}")
+            }
+            DriverError::Solver {
+                role,
+                step,
+                iteration,
+                message,
+            } => {
+                write!(
+                    f,
+                    "{} solver failed at step {step}, iteration {iteration}: {message}",
+                    role.name()
+                )
+            }
+            DriverError::NonFinite {
+                role,
+                what,
+                step,
+                iteration,
+                index,
+            } => write!(
+                f,
+                "non-finite {what} from the {} solver at step {step}, iteration {iteration} (value index {index})",
+                role.name()
+            ),
+            DriverError::Protocol(m) => write!(f, "protocol error: {m}"),
+        }
+    }
+}
+
+impl std::error::Error for DriverError {}
+
+impl From<TransportError> for DriverError {
+    fn from(e: TransportError) -> Self {
+        DriverError::Transport(e)
+    }
+}
+
+impl DriverError {
+    pub fn status(&self) -> Status {
+        match self {
+            DriverError::Transport(e) => e.status(),
+            DriverError::Refused { status, .. } => *status,
+            DriverError::Solver { .. } => Status::SolverError,
+            DriverError::NonFinite { .. } => Status::NonFinite,
+            DriverError::Protocol(_) => Status::ProtocolError,
+        }
+    }
+
+    /// True when the error came from a peer's Abort (then it need not be echoed back).
+    fn from_peer(&self) -> bool {
+        matches!(self, DriverError::Transport(TransportError::Aborted { .. }))
+    }
+}
+
+/// How a participant connects.
+#[derive(Debug, Clone)]
+pub struct ConnectOptions {
+    pub run_id: String,
+    pub timeouts: Timeouts,
+    /// Protocol version to announce; [`PROTOCOL_VERSION`] except in refusal tests.
+    pub protocol_version: u32,
+}
+
+impl ConnectOptions {
+    pub fn new(run_id: impl Into<String>, timeouts: Timeouts) -> Self {
+        Self {
+            run_id: run_id.into(),
+            timeouts,
+            protocol_version: PROTOCOL_VERSION,
+        }
+    }
+}
+
+/// Wall-clock figures of one participant's run.
+#[derive(Debug, Clone, Default)]
+pub struct ParticipantStats {
+    pub iterations: u64,
+    pub steps: u64,
+    /// Seconds spent inside the handler.
+    pub compute_seconds: f64,
+    /// Seconds spent waiting for messages.
+    pub wait_seconds: f64,
+}
+
+fn first_non_finite(values: &[f64]) -> Option<usize> {
+    values.iter().position(|v| !v.is_finite())
+}
+
+fn info_of(h: &Header) -> StepInfo {
+    StepInfo {
+        step: h.step,
+        iteration: h.iteration as u32,
+        time: h.time,
+        dt: h.dt,
+    }
+}
+
+fn reply_header(endpoint: &Endpoint, command: Command, to: &Header) -> Header {
+    Header {
+        dimension: to.dimension,
+        count: to.count,
+        step: to.step,
+        iteration: to.iteration,
+        time: to.time,
+        dt: to.dt,
+        ..endpoint.header(command)
+    }
+}
+
+/// Length check of a received payload.
+fn expect_len(sample: &Received, expected: usize, what: &str) -> Result<(), DriverError> {
+    let got = sample.payload().len();
+    if got == expected {
+        Ok(())
+    } else {
+        Err(DriverError::Protocol(format!(
+            "{what}: payload has {got} values, expected {expected}"
+        )))
+    }
+}
+
+/// Encodes a declaration: positions (count × dimension), volumes (count), flags (count, as
+/// exact small integers in f64).
+pub fn encode_geometry(geometry: &Geometry, out: &mut [f64]) {
+    let n = geometry.count();
+    let d = geometry.dimension;
+    out[..n * d].copy_from_slice(&geometry.positions);
+    out[n * d..n * d + n].copy_from_slice(&geometry.volumes);
+    for (o, f) in out[n * d + n..].iter_mut().zip(&geometry.flags) {
+        *o = f64::from(*f);
+    }
+}
+
+/// Decodes and checks a structure's declaration message.
+pub fn decode_geometry(header: &Header, payload: &[f64]) -> Result<Geometry, DriverError> {
+    let d = header.dimension as usize;
+    let n = header.count as usize;
+    if !(2..=3).contains(&d) {
+        return Err(DriverError::Refused {
+            status: Status::DimensionMismatch,
+            text: format!("declared dimension {d} is not 2 or 3"),
+        });
+    }
+    if payload.len() != n * (d + 2) {
+        return Err(DriverError::Refused {
+            status: Status::CountMismatch,
+            text: format!(
+                "declaration of {n} particles in {d}D must hold {} values, has {}",
+                n * (d + 2),
+                payload.len()
+            ),
+        });
+    }
+    if let Some(i) = first_non_finite(payload) {
+        return Err(DriverError::Refused {
+            status: Status::NonFinite,
+            text: format!("declaration value {i} is not finite"),
+        });
+    }
+    let flags = payload[n * d + n..].iter().map(|f| *f as u32).collect();
+    Ok(Geometry {
+        dimension: d,
+        positions: payload[..n * d].to_vec(),
+        volumes: payload[n * d..n * d + n].to_vec(),
+        flags,
+    })
+}
+
+fn check_version(header: &Header, from: Role) -> Result<(), DriverError> {
+    if header.protocol_version == PROTOCOL_VERSION {
+        Ok(())
+    } else {
+        Err(DriverError::Refused {
+            status: Status::VersionMismatch,
+            text: format!(
+                "{} speaks protocol version {}, this process version {PROTOCOL_VERSION}",
+                from.name(),
+                header.protocol_version
+            ),
+        })
+    }
+}
+
+fn solver_error(role: Role, h: &Header, e: HandlerError) -> DriverError {
+    DriverError::Solver {
+        role,
+        step: h.step,
+        iteration: h.iteration,
+        message: e.to_string(),
+    }
+}
+
+/// Reports an error to the peers (unless it came from them) and returns it.
+fn fail(endpoint: &Endpoint, error: DriverError) -> DriverError {
+    if !error.from_peer() {
+        endpoint.abort(error.status(), &error.to_string());
+    }
+    error
+}
+
+fn connect(role: Role, options: &ConnectOptions) -> Result<Endpoint, DriverError> {
+    let mut endpoint = Endpoint::connect(role, &options.run_id, options.timeouts)?;
+    endpoint.set_protocol_version(options.protocol_version);
+    Ok(endpoint)
+}
+
+/// Runs `handler` as the structure participant until the coupler says Finish.
+pub fn drive_structure(
+    options: &ConnectOptions,
+    handler: &mut dyn StructureHandler,
+) -> Result<ParticipantStats, DriverError> {
+    let mut endpoint = connect(Role::Structure, options)?;
+    let result = structure_loop(&mut endpoint, handler);
+    result.map_err(|e| fail(&endpoint, e))
+}
+
+fn structure_loop(
+    endpoint: &mut Endpoint,
+    handler: &mut dyn StructureHandler,
+) -> Result<ParticipantStats, DriverError> {
+    let mut stats = ParticipantStats::default();
+    let role = Role::Structure;
+    let started = Instant::now();
+    let geometry = handler.declare().map_err(|e| DriverError::Solver {
+        role,
+        step: 0,
+        iteration: 0,
+        message: e.to_string(),
+    })?;
+    let (n, d) = (geometry.count(), geometry.dimension);
+    if geometry.positions.len() != n * d || geometry.flags.len() != n {
+        return Err(DriverError::Protocol(format!(
+            "declared geometry is inconsistent: {n} volumes, {} positions, {} flags",
+            geometry.positions.len(),
+            geometry.flags.len()
+        )));
+    }
+    let mut header = endpoint.header(Command::Initialize);
+    header.dimension = d as u32;
+    header.count = n as u64;
+    header.compute_seconds = started.elapsed().as_secs_f64();
+    endpoint.send_with::<DriverError>(header, n * (d + 2), |buf, _| {
+        encode_geometry(&geometry, buf);
+        Ok(())
+    })??;
+
+    loop {
+        let waited = Instant::now();
+        let (from, sample) =
+            endpoint.receive(Role::Fluid, |from, h| match (from, h.command()) {
+                (Role::Fluid, Some(Command::Iterate)) => true,
+                (Role::Coupler, Some(Command::AcceptStep | Command::Finish)) => true,
+                _ => false,
+            })?;
+        stats.wait_seconds += waited.elapsed().as_secs_f64();
+        let h = *sample.user_header();
+        let compute = Instant::now();
+        match (from, h.command()) {
+            (Role::Fluid, Some(Command::Iterate)) => {
+                expect_len(&sample, n * d, "forces")?;
+                if let Some(index) = first_non_finite(sample.payload()) {
+                    return Err(DriverError::NonFinite {
+                        role: Role::Fluid,
+                        what: "forces",
+                        step: h.step,
+                        iteration: h.iteration,
+                        index,
+                    });
+                }
+                let info = info_of(&h);
+                let reply = reply_header(endpoint, Command::Iterate, &h);
+                endpoint.send_with(reply, n * d, |velocities, reply| {
+                    handler
+                        .iterate(&info, sample.payload(), velocities)
+                        .map_err(|e| solver_error(role, &h, e))?;
+                    if let Some(index) = first_non_finite(velocities) {
+                        return Err(DriverError::NonFinite {
+                            role,
+                            what: "velocities",
+                            step: h.step,
+                            iteration: h.iteration,
+                            index,
+                        });
+                    }
+                    reply.compute_seconds = compute.elapsed().as_secs_f64();
+                    Ok(())
+                })??;
+                stats.iterations += 1;
+            }
+            (Role::Coupler, Some(Command::AcceptStep)) => {
+                let info = info_of(&h);
+                let reply = reply_header(endpoint, Command::AcceptStep, &h);
+                endpoint.send_with(reply, n * d + n, |buf, reply| {
+                    let (positions, volumes) = buf.split_at_mut(n * d);
+                    handler
+                        .accept(&info, positions, volumes)
+                        .map_err(|e| solver_error(role, &h, e))?;
+                    if let Some(index) = first_non_finite(buf) {
+                        return Err(DriverError::NonFinite {
+                            role,
+                            what: "geometry",
+                            step: h.step,
+                            iteration: h.iteration,
+                            index,
+                        });
+                    }
+                    reply.compute_seconds = compute.elapsed().as_secs_f64();
+                    Ok(())
+                })??;
+                stats.steps += 1;
+            }
+            _ => {
+                // Finish
+                handler.finish().map_err(|e| solver_error(role, &h, e))?;
+                endpoint.mark_departed(Role::Coupler);
+                endpoint.mark_departed(Role::Fluid);
+                endpoint.send(reply_header(endpoint, Command::Finish, &h), &[])?;
+                stats.compute_seconds += compute.elapsed().as_secs_f64();
+                return Ok(stats);
+            }
+        }
+        stats.compute_seconds += compute.elapsed().as_secs_f64();
+    }
+}
+
+/// Runs `handler` as the fluid participant until the coupler says Finish.
+pub fn drive_fluid(
+    options: &ConnectOptions,
+    handler: &mut dyn FluidHandler,
+) -> Result<ParticipantStats, DriverError> {
+    let mut endpoint = connect(Role::Fluid, options)?;
+    let result = fluid_loop(&mut endpoint, handler);
+    result.map_err(|e| fail(&endpoint, e))
+}
+
+fn fluid_loop(
+    endpoint: &mut Endpoint,
+    handler: &mut dyn FluidHandler,
+) -> Result<ParticipantStats, DriverError> {
+    let mut stats = ParticipantStats::default();
+    let role = Role::Fluid;
+    // Handshake: read the declaration, build the particle set, acknowledge.
+    let (_, declaration) = endpoint.receive_within(
+        Role::Structure,
+        |from, h| from == Role::Structure && h.command() == Some(Command::Initialize),
+        endpoint.timeouts().startup,
+    )?;
+    let dh = *declaration.user_header();
+    let started = Instant::now();
+    let geometry = check_version(&dh, Role::Structure)
+        .and_then(|()| decode_geometry(&dh, declaration.payload()));
+    let geometry = match geometry {
+        Ok(g) => g,
+        Err(e) => {
+            refuse(endpoint, &dh, &e);
+            return Err(e);
+        }
+    };
+    drop(declaration);
+    if let Err(e) = handler.initialize(&geometry) {
+        let e = DriverError::Refused {
+            status: Status::SolverError,
+            text: format!("fluid refused the declaration: {e}"),
+        };
+        refuse(endpoint, &dh, &e);
+        return Err(e);
+    }
+    let (n, d) = (geometry.count(), geometry.dimension);
+    let mut ack = reply_header(endpoint, Command::Initialize, &dh);
+    ack.compute_seconds = started.elapsed().as_secs_f64();
+    endpoint.send(ack, &[])?;
+
+    loop {
+        let waited = Instant::now();
+        let (_, sample) = endpoint.receive(Role::Coupler, |from, h| {
+            from == Role::Coupler
+                && matches!(
+                    h.command(),
+                    Some(Command::Iterate | Command::AcceptStep | Command::Finish)
+                )
+        })?;
+        stats.wait_seconds += waited.elapsed().as_secs_f64();
+        let h = *sample.user_header();
+        let compute = Instant::now();
+        match h.command() {
+            Some(Command::Iterate) => {
+                expect_len(&sample, n * d, "velocities")?;
+                let info = info_of(&h);
+                let reply = reply_header(endpoint, Command::Iterate, &h);
+                endpoint.send_with(reply, n * d, |forces, reply| {
+                    handler
+                        .iterate(&info, sample.payload(), forces)
+                        .map_err(|e| solver_error(role, &h, e))?;
+                    if let Some(index) = first_non_finite(forces) {
+                        return Err(DriverError::NonFinite {
+                            role,
+                            what: "forces",
+                            step: h.step,
+                            iteration: h.iteration,
+                            index,
+                        });
+                    }
+                    reply.compute_seconds = compute.elapsed().as_secs_f64();
+                    Ok(())
+                })??;
+                stats.iterations += 1;
+            }
+            Some(Command::AcceptStep) => {
+                expect_len(&sample, n * d, "accepted velocities")?;
+                let step = h.step;
+                let (_, geometry) = endpoint.receive(Role::Structure, |from, g| {
+                    from == Role::Structure
+                        && g.command() == Some(Command::AcceptStep)
+                        && g.step == step
+                })?;
+                expect_len(&geometry, n * d + n, "accepted geometry")?;
+                let (positions, volumes) = geometry.payload().split_at(n * d);
+                handler
+                    .accept(&info_of(&h), sample.payload(), positions, volumes)
+                    .map_err(|e| solver_error(role, &h, e))?;
+                let mut reply = reply_header(endpoint, Command::AcceptStep, &h);
+                reply.compute_seconds = compute.elapsed().as_secs_f64();
+                endpoint.send(reply, &[])?;
+                stats.steps += 1;
+            }
+            _ => {
+                handler.finish().map_err(|e| solver_error(role, &h, e))?;
+                endpoint.mark_departed(Role::Coupler);
+                endpoint.mark_departed(Role::Structure);
+                endpoint.send(reply_header(endpoint, Command::Finish, &h), &[])?;
+                stats.compute_seconds += compute.elapsed().as_secs_f64();
+                return Ok(stats);
+            }
+        }
+        stats.compute_seconds += compute.elapsed().as_secs_f64();
+    }
+}
+
+/// Answers a declaration with a refusal (the coupler then aborts the run).
+fn refuse(endpoint: &Endpoint, to: &Header, error: &DriverError) {
+    let mut ack = reply_header(endpoint, Command::Initialize, to);
+    ack.status = error.status() as u32;
+    ack.set_text(&error.to_string());
+    let _ = endpoint.send(ack, &[]);
+}
+
+/// Timings reported by the solvers for one exchange.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ExchangeTimes {
+    /// Seconds the fluid solver computed.
+    pub fluid: f64,
+    /// Seconds the structure solver computed.
+    pub structure: f64,
+    /// Wall-clock seconds of the whole exchange as seen by the coupler.
+    pub wall: f64,
+}
+
+/// The coupler's side of the exchange.
+pub struct CouplerLink {
+    endpoint: Endpoint,
+    geometry: Option<Geometry>,
+}
+
+impl fmt::Debug for CouplerLink {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("CouplerLink")
+            .field("endpoint", &self.endpoint)
+            .finish()
+    }
+}
+
+impl CouplerLink {
+    /// Connects the coupler for run `options.run_id`.
+    pub fn connect(options: &ConnectOptions) -> Result<CouplerLink, DriverError> {
+        Ok(CouplerLink {
+            endpoint: connect(Role::Coupler, options)?,
+            geometry: None,
+        })
+    }
+
+    /// Waits for the structure's declaration and the fluid's acknowledgement, and checks that
+    /// both speak this protocol version, use `dimension` (when given) and agree on the
+    /// particle count. On any mismatch both participants are told to abort.
+    pub fn handshake(&mut self, dimension: Option<usize>) -> Result<&Geometry, DriverError> {
+        let result = self.handshake_inner(dimension);
+        result.map_err(|e| fail(&self.endpoint, e))?;
+        Ok(self.geometry.as_ref().expect("set by the handshake"))
+    }
+
+    fn handshake_inner(&mut self, dimension: Option<usize>) -> Result<(), DriverError> {
+        let startup = self.endpoint.timeouts().startup;
+        let is_init = |_: Role, h: &Header| h.command() == Some(Command::Initialize);
+        let (_, declaration) = self.endpoint.receive_within(
+            Role::Structure,
+            move |from, h| from == Role::Structure && is_init(from, h),
+            startup,
+        )?;
+        let dh = *declaration.user_header();
+        check_version(&dh, Role::Structure)?;
+        let geometry = decode_geometry(&dh, declaration.payload())?;
+        drop(declaration);
+        if let Some(expected) = dimension {
+            if geometry.dimension != expected {
+                return Err(DriverError::Refused {
+                    status: Status::DimensionMismatch,
+                    text: format!(
+                        "structure declares {}D particles, the scene is {expected}D",
+                        geometry.dimension
+                    ),
+                });
+            }
+        }
+        let (_, ack) = self.endpoint.receive_within(
+            Role::Fluid,
+            move |from, h| from == Role::Fluid && is_init(from, h),
+            startup,
+        )?;
+        let ah = *ack.user_header();
+        check_version(&ah, Role::Fluid)?;
+        if ah.status() != Status::Ok {
+            return Err(DriverError::Refused {
+                status: ah.status(),
+                text: ah.text(),
+            });
+        }
+        if ah.count != dh.count {
+            return Err(DriverError::Refused {
+                status: Status::CountMismatch,
+                text: format!(
+                    "fluid acknowledges {} fictitious particles, structure declares {}",
+                    ah.count, dh.count
+                ),
+            });
+        }
+        if ah.dimension != dh.dimension {
+            return Err(DriverError::Refused {
+                status: Status::DimensionMismatch,
+                text: format!(
+                    "fluid runs in {}D, structure declares {}D",
+                    ah.dimension, dh.dimension
+                ),
+            });
+        }
+        self.geometry = Some(geometry);
+        Ok(())
+    }
+
+    /// The declared fictitious particles (after the handshake).
+    pub fn geometry(&self) -> Option<&Geometry> {
+        self.geometry.as_ref()
+    }
+
+    fn header(&self, command: Command, info: &StepInfo) -> Header {
+        let g = self.geometry.as_ref().expect("handshake first");
+        Header {
+            dimension: g.dimension as u32,
+            count: g.count() as u64,
+            step: info.step,
+            iteration: u64::from(info.iteration),
+            time: info.time,
+            dt: info.dt,
+            ..self.endpoint.header(command)
+        }
+    }
+
+    fn matches(h: &Header, command: Command, info: &StepInfo) -> bool {
+        h.command() == Some(command)
+            && h.step == info.step
+            && h.iteration == u64::from(info.iteration)
+    }
+
+    /// One coupling iteration: sends `velocities` to the fluid and returns the structure's
+    /// unrelaxed velocities ũ (zero-copy; drop the sample before the next call).
+    pub fn iterate(
+        &mut self,
+        info: &StepInfo,
+        velocities: &[f64],
+    ) -> Result<(Received, ExchangeTimes), DriverError> {
+        let result = self.iterate_inner(info, velocities);
+        result.map_err(|e| fail(&self.endpoint, e))
+    }
+
+    fn iterate_inner(
+        &mut self,
+        info: &StepInfo,
+        velocities: &[f64],
+    ) -> Result<(Received, ExchangeTimes), DriverError> {
+        let start = Instant::now();
+        let header = self.header(Command::Iterate, info);
+        let len = velocities.len();
+        self.endpoint.send(header, velocities)?;
+        let info = *info;
+        let (_, forces) = self.endpoint.receive(Role::Fluid, move |from, h| {
+            from == Role::Fluid && Self::matches(h, Command::Iterate, &info)
+        })?;
+        let fluid = forces.user_header().compute_seconds;
+        drop(forces);
+        let (_, reply) = self.endpoint.receive(Role::Structure, move |from, h| {
+            from == Role::Structure && Self::matches(h, Command::Iterate, &info)
+        })?;
+        expect_len(&reply, len, "structure velocities")?;
+        let times = ExchangeTimes {
+            fluid,
+            structure: reply.user_header().compute_seconds,
+            wall: start.elapsed().as_secs_f64(),
+        };
+        Ok((reply, times))
+    }
+
+    /// Accepts the step with the interface velocities `velocities`; returns when both solvers
+    /// have stored their state at t^{n+1}.
+    pub fn accept(
+        &mut self,
+        info: &StepInfo,
+        velocities: &[f64],
+    ) -> Result<ExchangeTimes, DriverError> {
+        let result = self.accept_inner(info, velocities);
+        result.map_err(|e| fail(&self.endpoint, e))
+    }
+
+    fn accept_inner(
+        &mut self,
+        info: &StepInfo,
+        velocities: &[f64],
+    ) -> Result<ExchangeTimes, DriverError> {
+        let start = Instant::now();
+        self.endpoint
+            .send(self.header(Command::AcceptStep, info), velocities)?;
+        let step = info.step;
+        let accepted = move |h: &Header| h.command() == Some(Command::AcceptStep) && h.step == step;
+        let (_, s) = self.endpoint.receive(Role::Structure, move |from, h| {
+            from == Role::Structure && accepted(h)
+        })?;
+        let structure = s.user_header().compute_seconds;
+        drop(s);
+        let (_, f) = self.endpoint.receive(Role::Fluid, move |from, h| {
+            from == Role::Fluid && accepted(h)
+        })?;
+        let fluid = f.user_header().compute_seconds;
+        Ok(ExchangeTimes {
+            fluid,
+            structure,
+            wall: start.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// Ends the run: both solvers flush their outputs and acknowledge.
+    pub fn finish(&mut self, info: &StepInfo) -> Result<(), DriverError> {
+        let result = (|| {
+            self.endpoint
+                .send(self.header(Command::Finish, info), &[])?;
+            for peer in [Role::Fluid, Role::Structure] {
+                self.endpoint.receive(peer, move |from, h| {
+                    from == peer && h.command() == Some(Command::Finish)
+                })?;
+                self.endpoint.mark_departed(peer);
+            }
+            Ok(())
+        })();
+        result.map_err(|e| fail(&self.endpoint, e))
+    }
+
+    /// Tells both solvers to stop because of `status` / `text`.
+    pub fn abort(&self, status: Status, text: &str) {
+        self.endpoint.abort(status, text);
+    }
+}

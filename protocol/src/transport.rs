@@ -1,0 +1,471 @@
+//! The iceoryx2 transport of one process: its node, its publisher and wake listener, and a
+//! subscriber and wake notifier for each of its two peers. Waits are timed: while waiting, the
+//! endpoint watches for dead or vanished peers and for termination signals, so a crashed
+//! participant is reported within about half a second.
+
+use crate::wire::{Command, Header, PROTOCOL_VERSION, Role, ServiceNames, Status, settings};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use std::fmt;
+use std::time::{Duration, Instant};
+
+type Ipc = ipc::Service;
+/// A received message: header and `[f64]` payload, zero-copy in shared memory.
+pub type Received = Sample<Ipc, [f64], Header>;
+
+/// What can go wrong on the wire.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TransportError {
+    /// Creating or opening an iceoryx2 resource failed.
+    Setup { what: String, detail: String },
+    /// A peer did not connect within the start-up timeout.
+    StartupTimeout { missing: Vec<Role>, seconds: f64 },
+    /// A peer's process is gone (crashed, killed or exited).
+    PeerLost { peer: Role },
+    /// A live peer did not answer within the reply timeout.
+    PeerHung { peer: Role, seconds: f64 },
+    /// A peer aborted the run.
+    Aborted {
+        by: Role,
+        status: Status,
+        text: String,
+    },
+    /// SIGINT or SIGTERM.
+    Interrupted,
+    /// Sending failed.
+    Send { detail: String },
+    /// A message broke the contract.
+    Protocol { detail: String },
+}
+
+impl fmt::Display for TransportError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            TransportError::Setup { what, detail } => write!(f, "cannot set up {what}: {detail}"),
+            TransportError::StartupTimeout { missing, seconds } => {
+                let names: Vec<_> = missing.iter().map(|r| r.name()).collect();
+                write!(
+                    f,
+                    "participant(s) {} did not connect within {seconds} s",
+                    names.join(", ")
+                )
+            }
+            TransportError::PeerLost { peer } => {
+                write!(f, "lost participant `{}`: its process is gone", peer.name())
+            }
+            TransportError::PeerHung { peer, seconds } => {
+                write!(
+                    f,
+                    "participant `{}` did not answer within {seconds} s",
+                    peer.name()
+                )
+            }
+            TransportError::Aborted { by, status, text } => {
+                write!(f, "run aborted by `{}` ({status:?}): {text}", by.name())
+            }
+            TransportError::Interrupted => write!(f, "interrupted by a signal"),
+            TransportError::Send { detail } => write!(f, "send failed: {detail}"),
+            TransportError::Protocol { detail } => write!(f, "protocol error: {detail}"),
+        }
+    }
+}
+
+impl std::error::Error for TransportError {}
+
+impl TransportError {
+    /// The status code to put in an Abort message caused by this error.
+    pub fn status(&self) -> Status {
+        match self {
+            TransportError::PeerLost { .. } | TransportError::PeerHung { .. } => Status::PeerLost,
+            TransportError::StartupTimeout { .. } => Status::PeerLost,
+            TransportError::Aborted { status, .. } => *status,
+            TransportError::Interrupted => Status::Interrupted,
+            _ => Status::ProtocolError,
+        }
+    }
+}
+
+fn setup<E: fmt::Debug>(what: impl Into<String>) -> impl FnOnce(E) -> TransportError {
+    let what = what.into();
+    move |e| TransportError::Setup {
+        what,
+        detail: format!("{e:?}"),
+    }
+}
+
+/// How long to wait for what.
+#[derive(Debug, Clone, Copy)]
+pub struct Timeouts {
+    /// For all peers to connect.
+    pub startup: Duration,
+    /// For one reply of a live peer.
+    pub reply: Duration,
+}
+
+impl Default for Timeouts {
+    fn default() -> Self {
+        Self {
+            startup: Duration::from_secs(60),
+            reply: Duration::from_secs(600),
+        }
+    }
+}
+
+impl From<&crate::scene::coupling::Timeouts> for Timeouts {
+    fn from(t: &crate::scene::coupling::Timeouts) -> Self {
+        Self {
+            startup: Duration::from_secs_f64(t.startup),
+            reply: Duration::from_secs_f64(t.reply),
+        }
+    }
+}
+
+/// Interval of the liveness checks during a wait.
+const POLL: Duration = Duration::from_millis(100);
+/// Dead nodes are looked for every this many polls.
+const CLEANUP_EVERY: u32 = 3;
+
+struct Peer {
+    role: Role,
+    data: publish_subscribe::PortFactory<Ipc, [f64], Header>,
+    subscriber: Subscriber<Ipc, [f64], Header>,
+    _wake: event::PortFactory<Ipc>,
+    notifier: Notifier<Ipc>,
+    /// Set once the peer has said Finish or Abort: its departure is then expected.
+    departed: bool,
+}
+
+/// The transport of one process.
+pub struct Endpoint {
+    role: Role,
+    names: ServiceNames,
+    timeouts: Timeouts,
+    peers: Vec<Peer>,
+    publisher: Publisher<Ipc, [f64], Header>,
+    own_data: publish_subscribe::PortFactory<Ipc, [f64], Header>,
+    listener: Listener<Ipc>,
+    _own_wake: event::PortFactory<Ipc>,
+    // Dropped last: ports first, then the node.
+    node: Node<Ipc>,
+    /// Version written into every header (only tests change it, to check refusal).
+    version: u32,
+}
+
+impl fmt::Debug for Endpoint {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Endpoint")
+            .field("role", &self.role)
+            .field("run", &self.names.run_id())
+            .finish()
+    }
+}
+
+fn service_name(name: &str) -> Result<ServiceName, TransportError> {
+    ServiceName::new(name).map_err(setup(format!("service name {name}")))
+}
+
+fn open_data(
+    node: &Node<Ipc>,
+    name: &str,
+) -> Result<publish_subscribe::PortFactory<Ipc, [f64], Header>, TransportError> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<[f64]>()
+        .user_header::<Header>()
+        .max_publishers(settings::MAX_PUBLISHERS)
+        .max_subscribers(settings::MAX_SUBSCRIBERS)
+        .subscriber_max_buffer_size(settings::SUBSCRIBER_BUFFER)
+        .subscriber_max_borrowed_samples(settings::SUBSCRIBER_BORROWED)
+        .history_size(0)
+        .max_nodes(settings::MAX_NODES)
+        .open_or_create()
+        .map_err(setup(format!("service {name}")))
+}
+
+fn open_wake(node: &Node<Ipc>, name: &str) -> Result<event::PortFactory<Ipc>, TransportError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(settings::MAX_NOTIFIERS)
+        .max_listeners(settings::MAX_LISTENERS)
+        .max_nodes(settings::MAX_NODES)
+        .open_or_create()
+        .map_err(setup(format!("service {name}")))
+}
+
+/// Silences iceoryx2's own logging below errors ("no config file loaded" and the like).
+fn quiet_iceoryx() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| set_log_level(LogLevel::Error));
+}
+
+impl Endpoint {
+    /// Creates the node and all ports of `role` for run `run_id`, then waits until both peers
+    /// have connected theirs (or the start-up timeout passes).
+    pub fn connect(
+        role: Role,
+        run_id: &str,
+        timeouts: Timeouts,
+    ) -> Result<Endpoint, TransportError> {
+        quiet_iceoryx();
+        let names = ServiceNames::new(run_id).map_err(|detail| TransportError::Setup {
+            what: "run id".into(),
+            detail,
+        })?;
+        let node_name = names.node(role);
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(&node_name).map_err(setup(format!("node name {node_name}")))?)
+            .create::<Ipc>()
+            .map_err(setup(format!("node {node_name}")))?;
+        // Installs iceoryx2's SIGINT/SIGTERM handler now, so that a signal is seen in waits.
+        let _ = node.wait(Duration::ZERO);
+
+        let own_data = open_data(&node, &names.data(role))?;
+        let publisher = own_data
+            .publisher_builder()
+            .initial_max_slice_len(settings::INITIAL_SLICE_LEN)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .create()
+            .map_err(setup(format!("publisher of {}", names.data(role))))?;
+        let own_wake = open_wake(&node, &names.wake(role))?;
+        let listener = own_wake
+            .listener_builder()
+            .create()
+            .map_err(setup(format!("listener of {}", names.wake(role))))?;
+
+        let mut peers = Vec::new();
+        for peer in role.peers() {
+            let data = open_data(&node, &names.data(peer))?;
+            let subscriber = data
+                .subscriber_builder()
+                .buffer_size(settings::SUBSCRIBER_BUFFER)
+                .create()
+                .map_err(setup(format!("subscriber of {}", names.data(peer))))?;
+            let wake = open_wake(&node, &names.wake(peer))?;
+            let notifier = wake
+                .notifier_builder()
+                .create()
+                .map_err(setup(format!("notifier of {}", names.wake(peer))))?;
+            peers.push(Peer {
+                role: peer,
+                data,
+                subscriber,
+                _wake: wake,
+                notifier,
+                departed: false,
+            });
+        }
+        let endpoint = Endpoint {
+            role,
+            names,
+            timeouts,
+            peers,
+            publisher,
+            own_data,
+            listener,
+            _own_wake: own_wake,
+            node,
+            version: PROTOCOL_VERSION,
+        };
+        endpoint.wait_for_peers()?;
+        Ok(endpoint)
+    }
+
+    pub fn role(&self) -> Role {
+        self.role
+    }
+
+    pub fn run_id(&self) -> &str {
+        self.names.run_id()
+    }
+
+    pub fn timeouts(&self) -> Timeouts {
+        self.timeouts
+    }
+
+    /// Overrides the protocol version written into headers. Only for testing refusal.
+    pub fn set_protocol_version(&mut self, version: u32) {
+        self.version = version;
+    }
+
+    /// Start-up barrier: both peers have a publisher on their data service and subscribe to
+    /// ours. Without it a message could be published before its reader exists and be lost.
+    fn wait_for_peers(&self) -> Result<(), TransportError> {
+        let start = Instant::now();
+        loop {
+            let missing: Vec<Role> = self
+                .peers
+                .iter()
+                .filter(|p| p.data.dynamic_config().number_of_publishers() < 1)
+                .map(|p| p.role)
+                .collect();
+            let subscribers = self.own_data.dynamic_config().number_of_subscribers();
+            if missing.is_empty() && subscribers >= 2 {
+                return Ok(());
+            }
+            if start.elapsed() > self.timeouts.startup {
+                let missing = if missing.is_empty() {
+                    self.role.peers().to_vec()
+                } else {
+                    missing
+                };
+                return Err(TransportError::StartupTimeout {
+                    missing,
+                    seconds: self.timeouts.startup.as_secs_f64(),
+                });
+            }
+            self.check_signal()?;
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    fn check_signal(&self) -> Result<(), TransportError> {
+        match self.node.wait(Duration::ZERO) {
+            Ok(()) => Ok(()),
+            Err(_) => Err(TransportError::Interrupted),
+        }
+    }
+
+    /// A header for a message of this endpoint.
+    pub fn header(&self, command: Command) -> Header {
+        Header {
+            protocol_version: self.version,
+            sender: self.role as u32,
+            command: command as u32,
+            ..Header::default()
+        }
+    }
+
+    /// Sends a message whose payload of `len` values is written by `fill` straight into shared
+    /// memory, then wakes both peers. `fill` may fail; then nothing is sent.
+    pub fn send_with<E>(
+        &self,
+        mut header: Header,
+        len: usize,
+        fill: impl FnOnce(&mut [f64], &mut Header) -> Result<(), E>,
+    ) -> Result<Result<(), E>, TransportError> {
+        let mut sample = self
+            .publisher
+            .loan_slice(len)
+            .map_err(|e| TransportError::Send {
+                detail: format!("loan of {len} values: {e:?}"),
+            })?;
+        if let Err(e) = fill(sample.payload_mut(), &mut header) {
+            return Ok(Err(e));
+        }
+        *sample.user_header_mut() = header;
+        sample.send().map_err(|e| TransportError::Send {
+            detail: format!("{e:?}"),
+        })?;
+        self.wake_peers();
+        Ok(Ok(()))
+    }
+
+    /// Sends a message with a copied payload.
+    pub fn send(&self, header: Header, payload: &[f64]) -> Result<(), TransportError> {
+        self.send_with::<()>(header, payload.len(), |buf, _| {
+            buf.copy_from_slice(payload);
+            Ok(())
+        })?
+        .expect("copy cannot fail");
+        Ok(())
+    }
+
+    fn wake_peers(&self) {
+        for peer in &self.peers {
+            // A peer that has gone cannot be woken; its loss is detected by the liveness check.
+            let _ = peer.notifier.notify();
+        }
+    }
+
+    /// Sends an Abort with `status` and `text` to both peers (best effort).
+    pub fn abort(&self, status: Status, text: &str) {
+        let mut header = self.header(Command::Abort);
+        header.status = status as u32;
+        header.set_text(text);
+        let _ = self.send(header, &[]);
+    }
+
+    /// Marks a peer as departed after its Finish, so that its exit is not reported as a loss.
+    pub fn mark_departed(&mut self, peer: Role) {
+        if let Some(p) = self.peers.iter_mut().find(|p| p.role == peer) {
+            p.departed = true;
+        }
+    }
+
+    /// Waits for the next message that `accept(sender, header)` selects; other messages from
+    /// either peer are dropped, except an Abort, which becomes [`TransportError::Aborted`].
+    /// Fails when a peer that has not departed is gone, when nothing arrives within the reply
+    /// timeout (reported as `expected` hanging), or on a signal.
+    pub fn receive(
+        &mut self,
+        expected: Role,
+        accept: impl Fn(Role, &Header) -> bool,
+    ) -> Result<(Role, Received), TransportError> {
+        self.receive_within(expected, accept, self.timeouts.reply)
+    }
+
+    /// As [`Endpoint::receive`], with an explicit timeout.
+    pub fn receive_within(
+        &mut self,
+        expected: Role,
+        accept: impl Fn(Role, &Header) -> bool,
+        timeout: Duration,
+    ) -> Result<(Role, Received), TransportError> {
+        let start = Instant::now();
+        let mut polls = 0u32;
+        loop {
+            for peer in &mut self.peers {
+                loop {
+                    let sample =
+                        peer.subscriber
+                            .receive()
+                            .map_err(|e| TransportError::Protocol {
+                                detail: format!("receive from {}: {e:?}", peer.role.name()),
+                            })?;
+                    let Some(sample) = sample else { break };
+                    let header = *sample.user_header();
+                    if header.command() == Some(Command::Abort) {
+                        peer.departed = true;
+                        return Err(TransportError::Aborted {
+                            by: peer.role,
+                            status: header.status(),
+                            text: header.text(),
+                        });
+                    }
+                    if accept(peer.role, &header) {
+                        return Ok((peer.role, sample));
+                    }
+                }
+            }
+            // Nothing yet: sleep until woken or the poll interval passes.
+            let _ = self.listener.timed_wait(|_| {}, POLL);
+            self.check_signal()?;
+            polls += 1;
+            if polls % CLEANUP_EVERY == 0 {
+                self.check_peers()?;
+            }
+            if start.elapsed() > timeout {
+                return Err(TransportError::PeerHung {
+                    peer: expected,
+                    seconds: timeout.as_secs_f64(),
+                });
+            }
+        }
+    }
+
+    /// Reports a peer whose process is gone. Dead nodes are cleaned up on the way, which also
+    /// removes their stale shared memory.
+    pub fn check_peers(&self) -> Result<(), TransportError> {
+        let _ = self.node.try_cleanup_dead_nodes();
+        for peer in &self.peers {
+            if !peer.departed && peer.data.dynamic_config().number_of_publishers() == 0 {
+                return Err(TransportError::PeerLost { peer: peer.role });
+            }
+        }
+        Ok(())
+    }
+}
