@@ -1,0 +1,52 @@
+//! The fluid solver's error type: every numerical failure is a value, never a panic.
+
+use thiserror::Error;
+
+/// Why a fluid operation failed. Numerical failures name the step and coupling iteration.
+#[derive(Debug, Error)]
+pub enum FluidError {
+    /// The scene cannot be turned into a particle set.
+    #[error("scene: {0}")]
+    Scene(String),
+    /// The structure's geometry does not fit the fluid scene.
+    #[error("geometry from the structure: {0}")]
+    Geometry(String),
+    /// A field became NaN or infinite.
+    #[error("step {step}, iteration {iteration}: non-finite {quantity} at particle {particle}")]
+    NonFinite {
+        step: u64,
+        iteration: u32,
+        quantity: &'static str,
+        particle: usize,
+    },
+    /// The sparse LU factorisation of the pressure Poisson matrix failed.
+    #[error(
+        "step {step}: pressure Poisson matrix ({unknowns} unknowns) could not be factorised: {reason}"
+    )]
+    Factorisation {
+        step: u64,
+        unknowns: usize,
+        reason: String,
+    },
+    /// The Krylov solver did not reach its tolerance.
+    #[error(
+        "step {step}, iteration {iteration}: pressure solve did not converge after {krylov_iterations} \
+         BiCGSTAB iterations (relative residual {residual:.3e}, tolerance {tolerance:.1e})"
+    )]
+    NotConverged {
+        step: u64,
+        iteration: u32,
+        krylov_iterations: usize,
+        residual: f64,
+        tolerance: f64,
+    },
+    /// A call came in the wrong order (e.g. `accept` before any `iterate` of the step).
+    #[error("protocol order: {0}")]
+    Order(String),
+    /// Writing an output file failed.
+    #[error("writing {path}: {source}")]
+    Io {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+}

@@ -1,0 +1,126 @@
+//! Smoothing kernels W(r, h) with support 2h, normalised in 2D and 3D.
+
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// Kernel shape (mirrors the scene's `fluid.kernel`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum KernelShape {
+    /// Wendland C2: W = σ (1 − q/2)⁴ (1 + 2q), q = r/h < 2.
+    WendlandC2,
+    /// Cubic B-spline: W = σ (1 − 1.5q² + 0.75q³) for q < 1, σ ¼ (2 − q)³ for q < 2.
+    CubicSpline,
+}
+
+impl From<protocol::scene::fluid::KernelKind> for KernelShape {
+    fn from(kind: protocol::scene::fluid::KernelKind) -> Self {
+        match kind {
+            protocol::scene::fluid::KernelKind::WendlandC2 => Self::WendlandC2,
+            protocol::scene::fluid::KernelKind::CubicSpline => Self::CubicSpline,
+        }
+    }
+}
+
+/// A kernel of a given shape, smoothing length and dimension.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Kernel {
+    /// Kernel shape.
+    pub shape: KernelShape,
+    /// Smoothing length h (m); the support radius is 2h.
+    pub smoothing_length: f64,
+    /// Normalisation σ (1/m^D) so that ∫ W dV = 1.
+    normalisation: f64,
+}
+
+impl Kernel {
+    /// A kernel for dimension 2 or 3.
+    pub fn new(shape: KernelShape, smoothing_length: f64, dimension: usize) -> Self {
+        let h = smoothing_length;
+        let hd = h.powi(dimension as i32);
+        let normalisation = match (shape, dimension) {
+            (KernelShape::WendlandC2, 2) => 7.0 / (4.0 * PI * hd),
+            (KernelShape::WendlandC2, _) => 21.0 / (16.0 * PI * hd),
+            (KernelShape::CubicSpline, 2) => 10.0 / (7.0 * PI * hd),
+            (KernelShape::CubicSpline, _) => 1.0 / (PI * hd),
+        };
+        Self {
+            shape,
+            smoothing_length,
+            normalisation,
+        }
+    }
+
+    /// Support radius 2h (m).
+    pub fn support_radius(&self) -> f64 {
+        2.0 * self.smoothing_length
+    }
+
+    /// W(r) (1/m^D).
+    pub fn value(&self, r: f64) -> f64 {
+        let q = r / self.smoothing_length;
+        if q >= 2.0 {
+            return 0.0;
+        }
+        self.normalisation
+            * match self.shape {
+                KernelShape::WendlandC2 => (1.0 - 0.5 * q).powi(4) * (1.0 + 2.0 * q),
+                KernelShape::CubicSpline if q < 1.0 => 1.0 - 1.5 * q * q + 0.75 * q * q * q,
+                KernelShape::CubicSpline => 0.25 * (2.0 - q).powi(3),
+            }
+    }
+
+    /// F(r) = W′(r) / r (1/m^(D+2)), so that ∇ᵢWᵢⱼ = F (xᵢ − xⱼ). F ≤ 0 and finite at r = 0.
+    pub fn gradient_factor(&self, r: f64) -> f64 {
+        let h = self.smoothing_length;
+        let q = r / h;
+        if q >= 2.0 {
+            return 0.0;
+        }
+        let s = self.normalisation / (h * h);
+        match self.shape {
+            KernelShape::WendlandC2 => -5.0 * s * (1.0 - 0.5 * q).powi(3),
+            KernelShape::CubicSpline if q < 1.0 => s * (-3.0 + 2.25 * q),
+            KernelShape::CubicSpline => -0.75 * s * (2.0 - q).powi(2) / q,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// ∫ W dV = 1 and the derivative matches a finite difference, for both shapes in 2D and 3D.
+    #[test]
+    fn kernels_are_normalised_and_consistent() {
+        for shape in [KernelShape::WendlandC2, KernelShape::CubicSpline] {
+            for dimension in [2usize, 3] {
+                let kernel = Kernel::new(shape, 0.7, dimension);
+                let n = 20_000;
+                let dr = kernel.support_radius() / n as f64;
+                let mut integral = 0.0;
+                for k in 0..n {
+                    let r = (k as f64 + 0.5) * dr;
+                    let shell = if dimension == 2 {
+                        2.0 * PI * r
+                    } else {
+                        4.0 * PI * r * r
+                    };
+                    integral += kernel.value(r) * shell * dr;
+                }
+                assert!(
+                    (integral - 1.0).abs() < 1e-6,
+                    "{shape:?} {dimension}D: ∫W = {integral}"
+                );
+                for r in [0.1, 0.5, 0.9, 1.1, 1.3] {
+                    let e = 1e-6;
+                    let derivative = (kernel.value(r + e) - kernel.value(r - e)) / (2.0 * e);
+                    let f = kernel.gradient_factor(r) * r;
+                    assert!(
+                        (derivative - f).abs() < 1e-6 * kernel.value(0.0),
+                        "{shape:?} r = {r}"
+                    );
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,366 @@
+//! SPH(2) operators as per-pair weights, assembled once per step and reused by every stage.
+//!
+//! For particle i with neighbours j (r_ij = x_j − x_i, φ_ij = φ_j − φ_i, w_ij = V_j |W′(r)/r|)
+//! the unknowns are the gradient and the upper triangle of the Hessian,
+//! D_i = [∇φ, H_ab (a ≤ b)] (2D: 5, 3D: 9), with test vectors and monomials in s = r/h:
+//!
+//! ψ_ij = [s, (s ⊗ s)/|s|² (a ≤ b)],  P_ij = [s, ½ s_a² (a = b), s_a s_b (a < b)],
+//! M_i = Σ_j w_ij ψ_ij P_ijᵀ,  M_i D̂_i = Σ_j w_ij ψ_ij φ_ij,
+//!
+//! where D̂ holds h ∇φ and h² H. The result is exact for every quadratic field on any
+//! neighbourhood where M_i is invertible; the gradient is then second-order accurate and
+//! the Laplacian (trace of H) exact for quadratics (physics notes §4). Written as weights:
+//! ⟨∇φ⟩_i = Σ_j g_ij φ_ij and ⟨∇²φ⟩_i = Σ_j a_ij φ_ij.
+//!
+//! Where M_i is ill-conditioned (reciprocal condition number below a floor, e.g. few or
+//! one-sided neighbours) the particle falls back to the first-order corrected gradient
+//! g_ij = L_i⁻¹ w_ij r_ij, L_i = Σ_j w_ij r_ij ⊗ r_ij, and a normalised Morris Laplacian with
+//! its first-order error removed, which is exact for linear fields and for |x|².
+
+use crate::kernel::Kernel;
+use crate::neighbours::Neighbours;
+use crate::particles::Particles;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Largest number of SPH(2) unknowns (3D: 3 + 6).
+const MAX_UNKNOWNS: usize = 9;
+
+/// Number of SPH(2) unknowns in dimension `d`: gradient plus Hessian upper triangle.
+pub const fn unknowns(d: usize) -> usize {
+    d + d * (d + 1) / 2
+}
+
+/// Which operator a particle uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Order {
+    /// SPH(2): exact for quadratics.
+    Second,
+    /// The first-order corrected fallback.
+    First,
+    /// No usable neighbourhood (isolated particle or row not requested): all weights zero.
+    None,
+}
+
+/// Operator weights on the pairs of a [`Neighbours`] list.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct Operators<const D: usize> {
+    /// Gradient weights g_ij (1/m), `pairs × D`.
+    pub gradient: Vec<f64>,
+    /// Laplacian weights a_ij (1/m²), `pairs`.
+    pub laplacian: Vec<f64>,
+    /// Operator used by every particle.
+    pub order: Vec<Order>,
+}
+
+/// Inputs shared by every operator build.
+#[derive(Debug, Clone, Copy)]
+pub struct Stencil<'a, const D: usize> {
+    /// The particle set.
+    pub particles: &'a Particles<D>,
+    /// Its neighbour lists.
+    pub neighbours: &'a Neighbours,
+    /// The smoothing kernel.
+    pub kernel: &'a Kernel,
+}
+
+impl<const D: usize> Operators<D> {
+    /// Builds weights for every particle with `row(i)`, using only the neighbours `j` with
+    /// `pair(i, j)` (excluded pairs get zero weights). Rows not requested get [`Order::None`].
+    pub fn build(
+        stencil: Stencil<'_, D>,
+        conditioning_floor: f64,
+        row: impl Fn(usize) -> bool + Sync,
+        pair: impl Fn(usize, usize) -> bool + Sync,
+    ) -> Self {
+        let n = stencil.particles.len();
+        const CHUNK: usize = 1024;
+        let parts: Vec<Self> = (0..n.div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                let range = c * CHUNK..((c + 1) * CHUNK).min(n);
+                let pairs =
+                    stencil.neighbours.offsets[range.end] - stencil.neighbours.offsets[range.start];
+                let mut part = Self {
+                    gradient: Vec::with_capacity(pairs * D),
+                    laplacian: Vec::with_capacity(pairs),
+                    order: Vec::with_capacity(range.len()),
+                };
+                for i in range {
+                    let order = if row(i) {
+                        particle_weights(stencil, i, conditioning_floor, &pair, &mut part)
+                    } else {
+                        let count = stencil.neighbours.of(i).len();
+                        part.gradient.extend(std::iter::repeat_n(0.0, count * D));
+                        part.laplacian.extend(std::iter::repeat_n(0.0, count));
+                        Order::None
+                    };
+                    part.order.push(order);
+                }
+                part
+            })
+            .collect();
+        let mut all = Self {
+            gradient: Vec::with_capacity(stencil.neighbours.pair_count() * D),
+            laplacian: Vec::with_capacity(stencil.neighbours.pair_count()),
+            order: Vec::with_capacity(n),
+        };
+        for part in parts {
+            all.gradient.extend_from_slice(&part.gradient);
+            all.laplacian.extend_from_slice(&part.laplacian);
+            all.order.extend_from_slice(&part.order);
+        }
+        all
+    }
+
+    /// Gradient weight vector of pair `k`.
+    #[inline]
+    pub fn g(&self, k: usize) -> [f64; D] {
+        std::array::from_fn(|a| self.gradient[k * D + a])
+    }
+
+    /// ⟨∇φ⟩_i for a scalar field given on every particle.
+    pub fn gradient_of(&self, neighbours: &Neighbours, i: usize, field: &[f64]) -> [f64; D] {
+        let mut out = [0.0; D];
+        for (k, &j) in neighbours.range(i).zip(neighbours.of(i)) {
+            let difference = field[j as usize] - field[i];
+            for a in 0..D {
+                out[a] += self.gradient[k * D + a] * difference;
+            }
+        }
+        out
+    }
+
+    /// ⟨∇²φ⟩_i for a scalar field given on every particle.
+    pub fn laplacian_of(&self, neighbours: &Neighbours, i: usize, field: &[f64]) -> f64 {
+        neighbours
+            .range(i)
+            .zip(neighbours.of(i))
+            .map(|(k, &j)| self.laplacian[k] * (field[j as usize] - field[i]))
+            .sum()
+    }
+}
+
+/// The naive (Morris et al. 1997) Laplacian ⟨∇²φ⟩_i = Σ_j 2 V_j |W′/r| φ_ij, kept for
+/// comparison only: it is inconsistent on disordered particles (its error grows as d → 0).
+pub fn naive_laplacian<const D: usize>(stencil: Stencil<'_, D>, i: usize, field: &[f64]) -> f64 {
+    let xi = stencil.particles.x(i);
+    stencil
+        .neighbours
+        .of(i)
+        .iter()
+        .map(|&j| {
+            let j = j as usize;
+            let r = distance(&xi, &stencil.particles.x(j));
+            -2.0 * stencil.particles.volume[j]
+                * stencil.kernel.gradient_factor(r)
+                * (field[j] - field[i])
+        })
+        .sum()
+}
+
+/// Euclidean distance.
+#[inline]
+pub fn distance<const D: usize>(a: &[f64; D], b: &[f64; D]) -> f64 {
+    (0..D)
+        .map(|k| (b[k] - a[k]) * (b[k] - a[k]))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Test vector ψ and monomials P of one pair in scaled coordinates `s`.
+#[inline]
+fn basis<const D: usize>(s: &[f64; D]) -> ([f64; MAX_UNKNOWNS], [f64; MAX_UNKNOWNS]) {
+    let mut psi = [0.0; MAX_UNKNOWNS];
+    let mut p = [0.0; MAX_UNKNOWNS];
+    let s2: f64 = s.iter().map(|v| v * v).sum();
+    let mut k = 0;
+    for a in 0..D {
+        psi[k] = s[a];
+        p[k] = s[a];
+        k += 1;
+    }
+    for a in 0..D {
+        for b in a..D {
+            psi[k] = s[a] * s[b] / s2;
+            p[k] = if a == b {
+                0.5 * s[a] * s[a]
+            } else {
+                s[a] * s[b]
+            };
+            k += 1;
+        }
+    }
+    (psi, p)
+}
+
+/// Whether unknown `k` (after the gradient) is a diagonal Hessian entry.
+fn diagonal_entries<const D: usize>() -> [bool; MAX_UNKNOWNS] {
+    let mut diagonal = [false; MAX_UNKNOWNS];
+    let mut k = D;
+    for a in 0..D {
+        for b in a..D {
+            diagonal[k] = a == b;
+            k += 1;
+        }
+    }
+    diagonal
+}
+
+/// Inverts the leading `n × n` block by Gauss–Jordan elimination with partial pivoting;
+/// returns the inverse and the reciprocal 1-norm condition number, or `None` if singular.
+fn invert(
+    m: &[[f64; MAX_UNKNOWNS]; MAX_UNKNOWNS],
+    n: usize,
+) -> Option<([[f64; MAX_UNKNOWNS]; MAX_UNKNOWNS], f64)> {
+    let norm = |a: &[[f64; MAX_UNKNOWNS]; MAX_UNKNOWNS]| {
+        (0..n)
+            .map(|c| (0..n).map(|r| a[r][c].abs()).sum::<f64>())
+            .fold(0.0, f64::max)
+    };
+    let scale = norm(m);
+    if scale <= 0.0 || !scale.is_finite() {
+        return None;
+    }
+    let mut a = *m;
+    let mut inv = [[0.0; MAX_UNKNOWNS]; MAX_UNKNOWNS];
+    for (r, row) in inv.iter_mut().enumerate().take(n) {
+        row[r] = 1.0;
+    }
+    for c in 0..n {
+        let pivot = (c..n).max_by(|&x, &y| a[x][c].abs().total_cmp(&a[y][c].abs()))?;
+        if a[pivot][c].abs() <= 1e-14 * scale {
+            return None;
+        }
+        a.swap(c, pivot);
+        inv.swap(c, pivot);
+        let d = 1.0 / a[c][c];
+        for k in 0..n {
+            a[c][k] *= d;
+            inv[c][k] *= d;
+        }
+        for r in 0..n {
+            if r != c && a[r][c] != 0.0 {
+                let f = a[r][c];
+                for k in 0..n {
+                    a[r][k] -= f * a[c][k];
+                    inv[r][k] -= f * inv[c][k];
+                }
+            }
+        }
+    }
+    let reciprocal_condition = 1.0 / (scale * norm(&inv));
+    Some((inv, reciprocal_condition))
+}
+
+/// Appends the weights of particle `i` to `out` and returns the operator order used.
+fn particle_weights<const D: usize>(
+    stencil: Stencil<'_, D>,
+    i: usize,
+    conditioning_floor: f64,
+    pair: &impl Fn(usize, usize) -> bool,
+    out: &mut Operators<D>,
+) -> Order {
+    let n = unknowns(D);
+    let particles = stencil.particles;
+    let h = stencil.kernel.smoothing_length;
+    let xi = particles.x(i);
+    let neighbours = stencil.neighbours.of(i);
+    // One entry per neighbour: offset r, weight w (0 if excluded).
+    let geometry = |j: u32| -> ([f64; D], f64) {
+        let j = j as usize;
+        let xj = particles.x(j);
+        let r: [f64; D] = std::array::from_fn(|a| xj[a] - xi[a]);
+        if !pair(i, j) {
+            return (r, 0.0);
+        }
+        let length = r.iter().map(|v| v * v).sum::<f64>().sqrt();
+        (
+            r,
+            -particles.volume[j] * stencil.kernel.gradient_factor(length),
+        )
+    };
+    let mut m = [[0.0; MAX_UNKNOWNS]; MAX_UNKNOWNS];
+    let mut used = 0;
+    for &j in neighbours {
+        let (r, w) = geometry(j);
+        if w <= 0.0 {
+            continue;
+        }
+        used += 1;
+        let s: [f64; D] = std::array::from_fn(|a| r[a] / h);
+        let (psi, p) = basis(&s);
+        for (row, &psi_k) in m.iter_mut().zip(&psi).take(n) {
+            let wp = w * psi_k;
+            for (entry, &p_l) in row.iter_mut().zip(&p).take(n) {
+                *entry += wp * p_l;
+            }
+        }
+    }
+    if used >= n
+        && let Some((inverse, rcond)) = invert(&m, n)
+        && rcond >= conditioning_floor
+    {
+        let diagonal = diagonal_entries::<D>();
+        for &j in neighbours {
+            let (r, w) = geometry(j);
+            if w <= 0.0 {
+                out.gradient.extend_from_slice(&[0.0; D]);
+                out.laplacian.push(0.0);
+                continue;
+            }
+            let s: [f64; D] = std::array::from_fn(|a| r[a] / h);
+            let (psi, _) = basis(&s);
+            let mut laplacian = 0.0;
+            for (k, row) in inverse.iter().enumerate().take(n) {
+                let c: f64 = (0..n).map(|l| row[l] * w * psi[l]).sum();
+                if k < D {
+                    out.gradient.push(c / h);
+                } else if diagonal[k] {
+                    laplacian += c / (h * h);
+                }
+            }
+            out.laplacian.push(laplacian);
+        }
+        return Order::Second;
+    }
+    // First-order corrected fallback.
+    let mut l = [[0.0; MAX_UNKNOWNS]; MAX_UNKNOWNS];
+    let mut second_moment = 0.0;
+    for &j in neighbours {
+        let (r, w) = geometry(j);
+        for a in 0..D {
+            for b in 0..D {
+                l[a][b] += w * r[a] * r[b];
+            }
+        }
+        second_moment += w * r.iter().map(|v| v * v).sum::<f64>();
+    }
+    let start = out.laplacian.len();
+    let Some((inverse, _)) = invert(&l, D).filter(|_| used >= D) else {
+        out.gradient
+            .extend(std::iter::repeat_n(0.0, neighbours.len() * D));
+        out.laplacian
+            .extend(std::iter::repeat_n(0.0, neighbours.len()));
+        return Order::None;
+    };
+    let mut drift = [0.0; D];
+    for &j in neighbours {
+        let (r, w) = geometry(j);
+        for row in inverse.iter().take(D) {
+            out.gradient.push((0..D).map(|b| row[b] * w * r[b]).sum());
+        }
+        let a0 = 2.0 * D as f64 * w / second_moment;
+        out.laplacian.push(a0);
+        for a in 0..D {
+            drift[a] += a0 * r[a];
+        }
+    }
+    // a_ij = a0_ij − (Σ_k a0_ik r_ik) · g_ij removes the first-order error.
+    for k in 0..neighbours.len() {
+        let g = &out.gradient[(start + k) * D..(start + k + 1) * D];
+        let correction: f64 = (0..D).map(|a| drift[a] * g[a]).sum();
+        out.laplacian[start + k] -= correction;
+    }
+    Order::First
+}
