@@ -75,3 +75,75 @@ pub fn plate_shear_stiffness() -> f64 {
 pub fn relative_error(measured: f64, expected: f64) -> f64 {
     (measured - expected).abs() / expected.abs()
 }
+
+/// First natural frequency (Hz) of a clamped–clamped Timoshenko beam, from the exact
+/// frequency equation: with w, θ ∝ e^{λx}, λ² = s solves
+/// κGA·EI s² + ω² (κGA ρI + ρA EI) s + ρA ω² (ρI ω² − κGA) = 0, one root a² > 0 and one
+/// −b² < 0 below the cut-off; the basis (cosh ax, sinh ax, cos bx, sin bx) for w with
+/// θ = (r sinh, r cosh, q sin, −q cos), r = (κGA a² + ρAω²)/(κGA a),
+/// q = (ρAω² − κGA b²)/(κGA b), and w = θ = 0 at both ends make a 4 × 4 determinant whose
+/// first root in ω is found by bisection from the Euler–Bernoulli estimate.
+pub fn timoshenko_clamped_frequency(length: f64, ei: f64, kga: f64, rho_a: f64, rho_i: f64) -> f64 {
+    let determinant = |omega: f64| {
+        let w2 = omega * omega;
+        let (qa, qb, qc) = (
+            kga * ei,
+            w2 * (kga * rho_i + rho_a * ei),
+            rho_a * w2 * (rho_i * w2 - kga),
+        );
+        let disc = (qb * qb - 4.0 * qa * qc).sqrt();
+        let s1 = (-qb + disc) / (2.0 * qa);
+        let s2 = (-qb - disc) / (2.0 * qa);
+        let (a, b) = (s1.sqrt(), (-s2).sqrt());
+        let r = (kga * a * a + rho_a * w2) / (kga * a);
+        let q = (rho_a * w2 - kga * b * b) / (kga * b);
+        let l = length;
+        let m = nalgebra::Matrix4::new(
+            1.0,
+            0.0,
+            1.0,
+            0.0,
+            0.0,
+            r,
+            0.0,
+            -q,
+            (a * l).cosh(),
+            (a * l).sinh(),
+            (b * l).cos(),
+            (b * l).sin(),
+            r * (a * l).sinh(),
+            r * (a * l).cosh(),
+            q * (b * l).sin(),
+            -q * (b * l).cos(),
+        );
+        m.determinant()
+    };
+    let euler = 4.730_040_745_f64.powi(2) / (length * length) * (ei / rho_a).sqrt();
+    // Bracket the first sign change below the Euler–Bernoulli value (shear and rotary
+    // inertia only lower it), scanning up from half of it.
+    let mut lo = 0.5 * euler;
+    let step = 0.001 * euler;
+    let mut hi = lo + step;
+    while determinant(lo).signum() == determinant(hi).signum() {
+        lo = hi;
+        hi += step;
+        assert!(
+            hi < 1.01 * euler,
+            "no root below the Euler-Bernoulli frequency"
+        );
+    }
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if determinant(lo).signum() == determinant(mid).signum() {
+            lo = mid
+        } else {
+            hi = mid
+        }
+    }
+    0.5 * (lo + hi) / (2.0 * std::f64::consts::PI)
+}
+
+/// Euler–Bernoulli first clamped–clamped frequency (Hz): (4.7300)² / (2π L²) √(EI/ρA).
+pub fn euler_clamped_frequency(length: f64, ei: f64, rho_a: f64) -> f64 {
+    4.730_040_745_f64.powi(2) / (2.0 * std::f64::consts::PI * length * length) * (ei / rho_a).sqrt()
+}
