@@ -245,9 +245,40 @@ fn fail(endpoint: &Endpoint, error: DriverError) -> DriverError {
     error
 }
 
+/// Messages a role never reads (everything else it reads or keeps for later):
+///
+/// | reader    | from the coupler             | from the fluid        | from the structure       |
+/// |-----------|------------------------------|-----------------------|--------------------------|
+/// | fluid     | Iterate, AcceptStep, Finish  | —                     | Initialize, AcceptStep   |
+/// | structure | AcceptStep, Finish           | Iterate               | —                        |
+/// | coupler   | —                            | all                   | all                      |
+///
+/// Abort is always read.
+fn ignored(role: Role) -> fn(Role, &Header) -> bool {
+    use Command::*;
+    match role {
+        Role::Structure => |from, h| {
+            let read = match from {
+                Role::Coupler => matches!(h.command(), Some(AcceptStep | Finish)),
+                _ => h.command() == Some(Iterate),
+            };
+            !read
+        },
+        Role::Fluid => |from, h| {
+            let read = match from {
+                Role::Coupler => matches!(h.command(), Some(Iterate | AcceptStep | Finish)),
+                _ => matches!(h.command(), Some(Initialize | AcceptStep)),
+            };
+            !read
+        },
+        Role::Coupler => |_, _| false,
+    }
+}
+
 fn connect(role: Role, options: &ConnectOptions) -> Result<Endpoint, DriverError> {
     let mut endpoint = Endpoint::connect(role, &options.run_id, options.timeouts)?;
     endpoint.set_protocol_version(options.protocol_version);
+    endpoint.set_ignore(ignored(role));
     Ok(endpoint)
 }
 

@@ -11,6 +11,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use std::collections::VecDeque;
 use std::fmt;
 use std::time::{Duration, Instant};
 
@@ -129,6 +130,8 @@ impl From<&crate::scene::coupling::Timeouts> for Timeouts {
 const POLL: Duration = Duration::from_millis(100);
 /// Dead nodes are looked for every this many polls.
 const CLEANUP_EVERY: u32 = 3;
+/// Messages kept per peer while waiting for another one (below the borrow limit).
+const STASH_LIMIT: usize = settings::SUBSCRIBER_BORROWED - 2;
 
 struct Peer {
     role: Role,
@@ -138,6 +141,8 @@ struct Peer {
     notifier: Notifier<Ipc>,
     /// Set once the peer has said Finish or Abort: its departure is then expected.
     departed: bool,
+    /// Messages received while waiting for something else, kept for a later `receive`.
+    stash: VecDeque<Received>,
 }
 
 /// The transport of one process.
@@ -154,6 +159,8 @@ pub struct Endpoint {
     node: Node<Ipc>,
     /// Version written into every header (only tests change it, to check refusal).
     version: u32,
+    /// Messages this role never reads (dropped on arrival instead of being kept).
+    ignore: fn(Role, &Header) -> bool,
 }
 
 impl fmt::Debug for Endpoint {
@@ -256,6 +263,7 @@ impl Endpoint {
                 _wake: wake,
                 notifier,
                 departed: false,
+                stash: VecDeque::new(),
             });
         }
         let endpoint = Endpoint {
@@ -269,6 +277,7 @@ impl Endpoint {
             _own_wake: own_wake,
             node,
             version: PROTOCOL_VERSION,
+            ignore: |_, _| false,
         };
         endpoint.wait_for_peers()?;
         Ok(endpoint)
@@ -284,6 +293,12 @@ impl Endpoint {
 
     pub fn timeouts(&self) -> Timeouts {
         self.timeouts
+    }
+
+    /// Sets which messages this role never reads: they are dropped on arrival. Every other
+    /// message that arrives while waiting for something else is kept for a later `receive`.
+    pub fn set_ignore(&mut self, ignore: fn(Role, &Header) -> bool) {
+        self.ignore = ignore;
     }
 
     /// Overrides the protocol version written into headers. Only for testing refusal.
@@ -417,6 +432,16 @@ impl Endpoint {
     ) -> Result<(Role, Received), TransportError> {
         let start = Instant::now();
         let mut polls = 0u32;
+        for peer in &mut self.peers {
+            if let Some(i) = peer
+                .stash
+                .iter()
+                .position(|s| accept(peer.role, s.user_header()))
+            {
+                let sample = peer.stash.remove(i).expect("index just found");
+                return Ok((peer.role, sample));
+            }
+        }
         loop {
             for peer in &mut self.peers {
                 loop {
@@ -438,6 +463,20 @@ impl Endpoint {
                     }
                     if accept(peer.role, &header) {
                         return Ok((peer.role, sample));
+                    }
+                    if !(self.ignore)(peer.role, &header) {
+                        if peer.stash.len() >= STASH_LIMIT {
+                            return Err(TransportError::Protocol {
+                                detail: format!(
+                                    "more than {STASH_LIMIT} unexpected messages from {} (last: command {}, step {}, iteration {})",
+                                    peer.role.name(),
+                                    header.command,
+                                    header.step,
+                                    header.iteration
+                                ),
+                            });
+                        }
+                        peer.stash.push_back(sample);
                     }
                 }
             }

@@ -265,7 +265,7 @@ pub mod settings {
     /// Samples a subscriber may hold unread.
     pub const SUBSCRIBER_BUFFER: usize = 16;
     /// Samples a subscriber may borrow at once.
-    pub const SUBSCRIBER_BORROWED: usize = 4;
+    pub const SUBSCRIBER_BORROWED: usize = 8;
     /// Nodes per service.
     pub const MAX_NODES: usize = 4;
     /// Notifiers per wake service: the two peers, plus one spare.

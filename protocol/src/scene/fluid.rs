@@ -21,10 +21,10 @@
 //! `[time].step` (standalone) or from the coupler.
 
 use super::{Check, SceneError, SceneInfo};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// A physical effect of the fluid step. Each is a stage built only when listed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Effect {
     /// Body force ρ g (eq. 18), g from `scene.gravity`.
@@ -43,7 +43,7 @@ pub enum Effect {
 }
 
 /// The SPH smoothing kernel.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum KernelKind {
     /// Wendland C2, support 2h (default).
@@ -54,15 +54,15 @@ pub enum KernelKind {
 }
 
 /// How the pressure Poisson equation is solved.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum PressureSolverKind {
-    /// Sparse LU (faer), factorised once per step and reused by every coupling iteration
-    /// (default).
-    #[default]
+    /// Sparse LU (faer), factorised once per step and reused by every coupling iteration.
+    /// Exact, but its factorisation costs ≈ 0.46 s per step at 20 000 particles (2D).
     Lu,
     /// BiCGSTAB with an ILU(0) preconditioner built once per step, warm-started from the
-    /// previous pressure.
+    /// previous pressure (default: ≈ 10 ms per step at 20 000 particles).
+    #[default]
     Bicgstab,
 }
 
@@ -122,7 +122,7 @@ pub struct Fluid {
     /// `fictitious-bodies` effect).
     #[serde(default)]
     pub rigid_bodies: Vec<RigidBody>,
-    /// Pressure Poisson solver. Default `"lu"`.
+    /// Pressure Poisson solver. Default `"bicgstab"`.
     #[serde(default)]
     pub pressure_solver: PressureSolverKind,
     /// Relative residual ‖b − A p‖ / ‖b‖ at which the Krylov solver stops. Default 1e-9.

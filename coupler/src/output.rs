@@ -1,0 +1,149 @@
+//! Coupler output files: `coupling.csv` (one row per step), `iterations.csv` (one row per
+//! coupling iteration) and `summary.json`. Rows are flushed every step, so a run that stops
+//! early keeps everything it computed.
+
+use serde::Serialize;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Columns of `coupling.csv`.
+pub const STEP_COLUMNS: &str = "step,time,iterations,converged,residual_first,residual_last,omega_last,fluid_seconds,structure_seconds,wall_seconds";
+/// Columns of `iterations.csv`.
+pub const ITERATION_COLUMNS: &str = "step,iteration,residual,residual_relative,residual_rms,omega";
+
+/// One row of `coupling.csv`. Residuals are Euclidean norms of r = ũ − u (m/s).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StepRow {
+    pub step: u64,
+    pub time: f64,
+    pub iterations: u32,
+    pub converged: bool,
+    pub residual_first: f64,
+    pub residual_last: f64,
+    pub omega_last: f64,
+    pub fluid_seconds: f64,
+    pub structure_seconds: f64,
+    pub wall_seconds: f64,
+}
+
+/// One row of `iterations.csv`. `omega` is the factor applied after this iteration (empty
+/// when the step was accepted after it).
+#[derive(Debug, Clone, Copy)]
+pub struct IterationRow {
+    pub step: u64,
+    pub iteration: u32,
+    pub residual: f64,
+    pub residual_relative: f64,
+    pub residual_rms: f64,
+    pub omega: Option<f64>,
+}
+
+/// The two CSV logs.
+#[derive(Debug)]
+pub struct Logs {
+    steps: BufWriter<File>,
+    iterations: BufWriter<File>,
+}
+
+fn create(path: &Path) -> std::io::Result<BufWriter<File>> {
+    File::create(path).map(BufWriter::new).map_err(|e| {
+        std::io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display()))
+    })
+}
+
+impl Logs {
+    pub fn create(directory: &Path) -> std::io::Result<Logs> {
+        std::fs::create_dir_all(directory).map_err(|e| {
+            std::io::Error::new(
+                e.kind(),
+                format!("cannot create {}: {e}", directory.display()),
+            )
+        })?;
+        let mut steps = create(&directory.join("coupling.csv"))?;
+        let mut iterations = create(&directory.join("iterations.csv"))?;
+        writeln!(steps, "{STEP_COLUMNS}")?;
+        writeln!(iterations, "{ITERATION_COLUMNS}")?;
+        Ok(Logs { steps, iterations })
+    }
+
+    pub fn iteration(&mut self, r: &IterationRow) -> std::io::Result<()> {
+        let omega = r.omega.map(|w| format!("{w:.9e}")).unwrap_or_default();
+        writeln!(
+            self.iterations,
+            "{},{},{:.9e},{:.9e},{:.9e},{}",
+            r.step, r.iteration, r.residual, r.residual_relative, r.residual_rms, omega
+        )
+    }
+
+    pub fn step(&mut self, r: &StepRow) -> std::io::Result<()> {
+        writeln!(
+            self.steps,
+            "{},{:.9e},{},{},{:.9e},{:.9e},{:.9e},{:.6e},{:.6e},{:.6e}",
+            r.step,
+            r.time,
+            r.iterations,
+            r.converged as u8,
+            r.residual_first,
+            r.residual_last,
+            r.omega_last,
+            r.fluid_seconds,
+            r.structure_seconds,
+            r.wall_seconds
+        )?;
+        self.steps.flush()?;
+        self.iterations.flush()
+    }
+}
+
+/// Where the wall time went, in seconds.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Seconds {
+    /// Computing in the fluid solver (as it reports).
+    pub fluid: f64,
+    /// Computing in the structure solver (as it reports).
+    pub structure: f64,
+    /// Residuals, accelerator, convergence test and logs in the coupler.
+    pub coupler: f64,
+    /// The rest of the exchanges: shared-memory transfer, wake-ups, waiting.
+    pub ipc_wait: f64,
+    /// Connecting and the handshake.
+    pub startup: f64,
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Summary {
+    pub scene: String,
+    /// `completed` or `failed`.
+    pub status: String,
+    /// The error of a failed run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    pub scheme: String,
+    pub accelerator: String,
+    pub convergence: String,
+    pub dimension: usize,
+    pub fictitious_particles: usize,
+    pub dt: f64,
+    pub steps: u64,
+    pub converged_steps: u64,
+    pub iterations_total: u64,
+    pub iterations_mean: f64,
+    pub iterations_max: u32,
+    pub omega_clamped: u64,
+    pub simulated_seconds: f64,
+    pub wall_seconds: f64,
+    /// Mean coupler-side wall time of one coupling iteration (µs), exchange included.
+    pub microseconds_per_iteration: f64,
+    pub seconds: Seconds,
+}
+
+impl Summary {
+    pub fn write(&self, directory: &Path) -> std::io::Result<PathBuf> {
+        let path = directory.join("summary.json");
+        let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        std::fs::write(&path, text + "\n")?;
+        Ok(path)
+    }
+}

@@ -1,0 +1,331 @@
+//! The coupling loop: per time step, block Gauss–Seidel iterations over the fictitious-particle
+//! velocities (paper Algorithm 1, with the residual of physics notes §2), or one staggered pass
+//! (CSS).
+
+use crate::accelerator::{self, Accelerator};
+use crate::convergence::{self, Measure, norm, rms};
+use crate::output::{IterationRow, Logs, StepRow, Summary};
+use protocol::scene::Scene;
+use protocol::scene::coupling::{Coupling, OnMaxIterations, Scheme};
+use protocol::{CouplerLink, DriverError, Status, StepInfo};
+use std::fmt;
+use std::time::{Duration, Instant};
+
+/// Why a coupled run stopped early.
+#[derive(Debug)]
+pub enum RunError {
+    /// The step did not converge within `max_iterations` and the scene says `fail`.
+    NotConverged {
+        step: u64,
+        iterations: u32,
+        residual: f64,
+        relative: f64,
+    },
+    /// The interface velocity left the scene's `velocity_limit`.
+    Diverged {
+        step: u64,
+        time: f64,
+        iteration: u32,
+        rms: f64,
+        limit: f64,
+    },
+    /// The exchange failed (a participant died, refused, or reported an error).
+    Exchange(DriverError),
+    /// Output could not be written.
+    Output(std::io::Error),
+}
+
+impl fmt::Display for RunError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            RunError::NotConverged {
+                step,
+                iterations,
+                residual,
+                relative,
+            } => write!(
+                f,
+                "step {step} did not converge in {iterations} iterations: residual {residual:.3e} m/s ({relative:.3e} of the first)"
+            ),
+            RunError::Diverged {
+                step,
+                time,
+                iteration,
+                rms,
+                limit,
+            } => write!(
+                f,
+                "diverged at step {step} (t = {time:.6} s), iteration {iteration}: RMS interface velocity {rms:.3e} m/s exceeds coupling.velocity_limit = {limit} m/s"
+            ),
+            RunError::Exchange(e) => write!(f, "{e}"),
+            RunError::Output(e) => write!(f, "output: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for RunError {}
+
+impl From<DriverError> for RunError {
+    fn from(e: DriverError) -> Self {
+        RunError::Exchange(e)
+    }
+}
+
+impl From<std::io::Error> for RunError {
+    fn from(e: std::io::Error) -> Self {
+        RunError::Output(e)
+    }
+}
+
+/// State of the coupling loop between steps.
+struct Loop {
+    coupling: Coupling,
+    accelerator: Box<dyn Accelerator>,
+    measure: Box<dyn Measure>,
+    implicit: bool,
+    dt: f64,
+    /// Interface velocities of the last accepted step: the predictor of the next step.
+    accepted: Vec<f64>,
+    /// Current iterate u^l, next iterate, residual, unrelaxed structural velocity ũ.
+    u: Vec<f64>,
+    next: Vec<f64>,
+    residual: Vec<f64>,
+    tilde: Vec<f64>,
+    /// Coupler-side wall time of all exchanges (s).
+    exchange_wall: f64,
+    coupler_seconds: f64,
+}
+
+impl Loop {
+    /// Advances one step: iterations until the convergence test (or one pass for CSS), then
+    /// accept. Returns the step's row of `coupling.csv`.
+    fn advance(
+        &mut self,
+        link: &mut CouplerLink,
+        logs: &mut Logs,
+        step: u64,
+    ) -> Result<StepRow, RunError> {
+        let time = step as f64 * self.dt;
+        let started = Instant::now();
+        let mut row = StepRow {
+            step,
+            time,
+            omega_last: f64::NAN,
+            ..StepRow::default()
+        };
+        self.u.copy_from_slice(&self.accepted);
+        self.accelerator.start_step();
+        self.measure.start_step();
+        let max = if self.implicit {
+            self.coupling.max_iterations
+        } else {
+            1
+        };
+        loop {
+            let info = StepInfo {
+                step,
+                iteration: row.iterations,
+                time,
+                dt: self.dt,
+            };
+            let (reply, times) = link.iterate(&info, &self.u)?;
+            self.tilde.copy_from_slice(reply.payload());
+            drop(reply);
+            row.iterations += 1;
+            row.fluid_seconds += times.fluid;
+            row.structure_seconds += times.structure;
+            self.exchange_wall += times.wall;
+
+            let coupler_start = Instant::now();
+            if let Some(limit) = self.coupling.velocity_limit {
+                let speed = rms(&self.tilde);
+                if speed > limit {
+                    return Err(RunError::Diverged {
+                        step,
+                        time,
+                        iteration: row.iterations,
+                        rms: speed,
+                        limit,
+                    });
+                }
+            }
+            for ((r, t), u) in self.residual.iter_mut().zip(&self.tilde).zip(&self.u) {
+                *r = t - u;
+            }
+            row.residual_last = norm(&self.residual);
+            if row.iterations == 1 {
+                row.residual_first = row.residual_last;
+            }
+            let relative = if row.residual_first > 0.0 {
+                row.residual_last / row.residual_first
+            } else {
+                0.0
+            };
+            row.converged = self.implicit && self.measure.met(&self.residual);
+            let finished = row.converged && row.iterations >= self.coupling.min_iterations;
+            let done = !self.implicit || finished || row.iterations == max;
+            let omega = if done {
+                None
+            } else {
+                let w = self
+                    .accelerator
+                    .update(&self.u, &self.residual, &mut self.next);
+                std::mem::swap(&mut self.u, &mut self.next);
+                row.omega_last = w;
+                Some(w)
+            };
+            logs.iteration(&IterationRow {
+                step,
+                iteration: row.iterations,
+                residual: row.residual_last,
+                residual_relative: relative,
+                residual_rms: rms(&self.residual),
+                omega,
+            })?;
+            self.coupler_seconds += coupler_start.elapsed().as_secs_f64();
+            if !done {
+                continue;
+            }
+            if self.implicit && !finished {
+                row.converged = false;
+                if self.coupling.on_max_iterations == OnMaxIterations::Fail {
+                    row.wall_seconds = started.elapsed().as_secs_f64();
+                    logs.step(&row)?;
+                    return Err(RunError::NotConverged {
+                        step,
+                        iterations: row.iterations,
+                        residual: row.residual_last,
+                        relative,
+                    });
+                }
+                tracing::warn!(
+                    step,
+                    iterations = row.iterations,
+                    residual = row.residual_last,
+                    relative,
+                    "step accepted without convergence (coupling.on_max_iterations = \"continue\")"
+                );
+            }
+            break;
+        }
+        // The structure's own velocities of the last iteration are the accepted interface state.
+        self.accepted.copy_from_slice(&self.tilde);
+        let info = StepInfo {
+            step,
+            iteration: row.iterations,
+            time,
+            dt: self.dt,
+        };
+        let times = link.accept(&info, &self.accepted)?;
+        row.fluid_seconds += times.fluid;
+        row.structure_seconds += times.structure;
+        self.exchange_wall += times.wall;
+        row.wall_seconds = started.elapsed().as_secs_f64();
+        Ok(row)
+    }
+}
+
+/// Runs all steps of `scene` over `link` (after the handshake), logging into `logs` and
+/// accumulating into `summary`.
+pub fn run(
+    scene: &Scene,
+    link: &mut CouplerLink,
+    logs: &mut Logs,
+    summary: &mut Summary,
+) -> Result<(), RunError> {
+    let coupling = scene.coupling().cloned().unwrap_or_default();
+    let accelerator = accelerator::build(&coupling.accelerator);
+    let measure = convergence::build(&coupling.convergence);
+    let implicit = coupling.scheme == Scheme::Implicit;
+    summary.scheme = if implicit {
+        "implicit"
+    } else {
+        "explicit (CSS)"
+    }
+    .into();
+    summary.accelerator = if implicit {
+        accelerator.name().into()
+    } else {
+        "-".into()
+    };
+    summary.convergence = if implicit {
+        measure.describe()
+    } else {
+        "-".into()
+    };
+    let len = link
+        .geometry()
+        .map(|g| g.count() * g.dimension)
+        .unwrap_or(0);
+    let mut state = Loop {
+        coupling,
+        accelerator,
+        measure,
+        implicit,
+        dt: scene.time.step,
+        accepted: vec![0.0; len],
+        u: vec![0.0; len],
+        next: vec![0.0; len],
+        residual: vec![0.0; len],
+        tilde: vec![0.0; len],
+        exchange_wall: 0.0,
+        coupler_seconds: 0.0,
+    };
+
+    let steps = scene.time.steps();
+    let progress = Duration::from_secs_f64(scene.output.progress_seconds);
+    let started = Instant::now();
+    let mut last_progress = Instant::now();
+    let result = (|| {
+        for step in 1..=steps {
+            let row = state.advance(link, logs, step)?;
+            let logged = Instant::now();
+            logs.step(&row)?;
+            summary.steps = step;
+            summary.converged_steps += u64::from(row.converged);
+            summary.iterations_total += u64::from(row.iterations);
+            summary.iterations_max = summary.iterations_max.max(row.iterations);
+            summary.seconds.fluid += row.fluid_seconds;
+            summary.seconds.structure += row.structure_seconds;
+            summary.simulated_seconds = row.time;
+            if last_progress.elapsed() >= progress {
+                last_progress = Instant::now();
+                let elapsed = started.elapsed().as_secs_f64();
+                let left = elapsed / step as f64 * (steps - step) as f64;
+                tracing::info!(
+                    "step {step}/{steps}, t = {:.4} s, {:.2} iterations/step, {elapsed:.0} s elapsed, about {left:.0} s left",
+                    row.time,
+                    summary.iterations_total as f64 / step as f64
+                );
+            }
+            state.coupler_seconds += logged.elapsed().as_secs_f64();
+        }
+        let info = StepInfo {
+            step: steps,
+            iteration: 0,
+            time: steps as f64 * scene.time.step,
+            dt: scene.time.step,
+        };
+        link.finish(&info)?;
+        Ok(())
+    })();
+    summary.omega_clamped = state.accelerator.clamped();
+    summary.seconds.coupler = state.coupler_seconds;
+    summary.seconds.ipc_wait =
+        (state.exchange_wall - summary.seconds.fluid - summary.seconds.structure).max(0.0);
+    if summary.iterations_total > 0 {
+        summary.microseconds_per_iteration =
+            1e6 * state.exchange_wall / summary.iterations_total as f64;
+    }
+    result
+}
+
+/// Status code sent to the participants for a run error.
+pub fn status_of(error: &RunError) -> Status {
+    match error {
+        RunError::NotConverged { .. } => Status::NotConverged,
+        RunError::Diverged { .. } => Status::Diverged,
+        RunError::Exchange(e) => e.status(),
+        RunError::Output(_) => Status::SolverError,
+    }
+}

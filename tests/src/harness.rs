@@ -1,0 +1,231 @@
+//! Starting the real executables of a run, watching them, reading their outputs.
+
+use std::collections::HashMap;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+/// Directory holding the workspace's executables for the profile the tests were built with.
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test> → target/<profile>
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>")
+        .to_path_buf()
+}
+
+/// Path of a workspace executable; panics with the build command if it is missing.
+pub fn bin(name: &str) -> PathBuf {
+    let path = bin_dir().join(name);
+    assert!(
+        path.exists(),
+        "{} is missing: build the executables first (`cargo build --release --workspace --bins`, as scripts/test does)",
+        path.display()
+    );
+    path
+}
+
+/// Repository root.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf()
+}
+
+/// A run id no other run of this machine uses.
+pub fn unique_run_id(tag: &str) -> String {
+    static COUNTER: AtomicU32 = AtomicU32::new(0);
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    format!(
+        "{tag}-{}-{}-{}",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed),
+        nanos % 1_000_000
+    )
+}
+
+/// A fresh output directory under `target/test-runs/<run id>`.
+pub fn output_dir(run_id: &str) -> PathBuf {
+    let dir = bin_dir().join("test-runs").join(run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create output directory");
+    dir
+}
+
+/// One started process with its log file.
+#[derive(Debug)]
+pub struct Process {
+    pub name: String,
+    pub child: Child,
+    pub log: PathBuf,
+    pub started: Instant,
+}
+
+/// How a process ended.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub name: String,
+    pub status: Option<ExitStatus>,
+    /// Seconds from the start of the wait until the exit.
+    pub exited_after: f64,
+    pub log: String,
+}
+
+impl Outcome {
+    pub fn success(&self) -> bool {
+        self.status.map(|s| s.success()).unwrap_or(false)
+    }
+}
+
+/// Starts `program args…` with stdout and stderr in `<dir>/<name>.log`.
+pub fn spawn(name: &str, program: &Path, args: &[String], dir: &Path) -> Process {
+    let log = dir.join(format!("{name}.log"));
+    let file = File::create(&log).expect("log file");
+    let child = Command::new(program)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(file.try_clone().expect("log handle"))
+        .stderr(file)
+        .env(
+            "RUST_LOG",
+            std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()),
+        )
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start {}: {e}", program.display()));
+    Process {
+        name: name.to_string(),
+        child,
+        log,
+        started: Instant::now(),
+    }
+}
+
+/// Waits for every process; kills all that are still running after `timeout` (watchdog)
+/// and reports them with `status: None`.
+pub fn wait_all(processes: &mut [Process], timeout: Duration) -> Vec<Outcome> {
+    let start = Instant::now();
+    let mut outcomes: Vec<Option<Outcome>> = vec![None; processes.len()];
+    loop {
+        for (p, o) in processes.iter_mut().zip(outcomes.iter_mut()) {
+            if o.is_none() {
+                if let Ok(Some(status)) = p.child.try_wait() {
+                    *o = Some(Outcome {
+                        name: p.name.clone(),
+                        status: Some(status),
+                        exited_after: start.elapsed().as_secs_f64(),
+                        log: String::new(),
+                    });
+                }
+            }
+        }
+        if outcomes.iter().all(Option::is_some) {
+            break;
+        }
+        if start.elapsed() > timeout {
+            for (p, o) in processes.iter_mut().zip(outcomes.iter_mut()) {
+                if o.is_none() {
+                    let _ = p.child.kill();
+                    let _ = p.child.wait();
+                    *o = Some(Outcome {
+                        name: p.name.clone(),
+                        status: None,
+                        exited_after: f64::INFINITY,
+                        log: String::new(),
+                    });
+                }
+            }
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    processes
+        .iter()
+        .zip(outcomes)
+        .map(|(p, o)| {
+            let mut o = o.expect("filled");
+            o.log = std::fs::read_to_string(&p.log).unwrap_or_default();
+            o
+        })
+        .collect()
+}
+
+/// A CSV file as rows of column → value.
+pub fn read_csv(path: &Path) -> Vec<HashMap<String, String>> {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap_or_default()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    lines
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            header
+                .iter()
+                .cloned()
+                .zip(l.split(',').map(str::to_string))
+                .collect()
+        })
+        .collect()
+}
+
+/// A numeric column of CSV rows.
+pub fn column(rows: &[HashMap<String, String>], name: &str) -> Vec<f64> {
+    rows.iter()
+        .map(|r| {
+            let v = r.get(name).unwrap_or_else(|| panic!("no column {name}"));
+            v.parse()
+                .unwrap_or_else(|_| panic!("column {name}: `{v}` is not a number"))
+        })
+        .collect()
+}
+
+/// Names of iceoryx2 nodes (alive or dead) whose name contains `run_id`.
+pub fn nodes_of_run(run_id: &str) -> Vec<String> {
+    use iceoryx2::node::NodeView;
+    use iceoryx2::prelude::*;
+    let mut found = Vec::new();
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        let name = match &state {
+            NodeState::Alive(v) => v.details().as_ref().map(|d| d.name().as_str().to_string()),
+            NodeState::Dead(v) => v.details().as_ref().map(|d| d.name().as_str().to_string()),
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => None,
+        };
+        if let Some(name) = name {
+            if name.contains(run_id) {
+                found.push(name);
+            }
+        }
+        CallbackProgression::Continue
+    });
+    found
+}
+
+/// Entries of `/dev/shm` and of iceoryx2's directory whose names contain any of `needles`.
+pub fn shm_entries() -> Vec<String> {
+    let mut entries = Vec::new();
+    for dir in [
+        "/dev/shm",
+        "/tmp/iceoryx2",
+        "/tmp/iceoryx2/services",
+        "/tmp/iceoryx2/nodes",
+    ] {
+        if let Ok(read) = std::fs::read_dir(dir) {
+            for e in read.flatten() {
+                entries.push(format!("{dir}/{}", e.file_name().to_string_lossy()));
+            }
+        }
+    }
+    entries.sort();
+    entries
+}
