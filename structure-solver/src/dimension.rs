@@ -102,12 +102,6 @@ pub(crate) fn rotate(theta: &Vector3<f64>, r: &Vector3<f64>) -> Vector3<f64> {
     r * cos + axis.cross(r) * sin + axis * (axis.dot(r) * (1.0 - cos))
 }
 
-/// Rᵀ v for the rotation vector θ.
-#[inline]
-pub(crate) fn rotate_back(theta: &Vector3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
-    rotate(&(-theta), v)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -119,7 +113,7 @@ mod tests {
             &Vector3::x(),
         );
         assert!((r - Vector3::y()).norm() < 1e-15);
-        let back = rotate_back(&Vector3::new(0.0, 0.0, std::f64::consts::FRAC_PI_2), &r);
+        let back = rotate(&Vector3::new(0.0, 0.0, -std::f64::consts::FRAC_PI_2), &r);
         assert!((back - Vector3::x()).norm() < 1e-15);
     }
 

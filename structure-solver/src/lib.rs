@@ -6,6 +6,9 @@
 //!   plate option, consistent or lumped mass);
 //! * [`model`]: nodes, supports, assembled K and M, scene loads;
 //! * [`dynamics`]: the time stepper and the static solution;
+//! * [`particles`]: the fictitious particles and the beam ↔ particle mappings;
+//! * [`participant`]: [`StructureSolver`], the [`protocol::StructureHandler`] and the
+//!   standalone mode, with the output files `probes.csv` and `structure-summary.json`.
 //!
 //! Units are SI; in 2D forces, masses and volumes are per unit depth (1 m).
 
@@ -15,7 +18,11 @@ pub mod element;
 pub mod error;
 mod linear;
 pub mod model;
+pub mod participant;
+pub mod particles;
 
 pub use dynamics::{Parameters, State, StepReport, TimeStepper};
 pub use error::StructureError;
 pub use model::BeamModel;
+pub use participant::{StaticLoad, StaticSolution, StructureSolver};
+pub use particles::FictitiousParticles;

@@ -199,8 +199,8 @@ impl<const D: usize> BeamModel<D> {
         let mut constrained_entry = vec![false; pattern.indices.len()];
         let mut diagonal = vec![0; dofs];
         for row in 0..dofs {
-            for position in pattern.offsets[row]..pattern.offsets[row + 1] {
-                let column = pattern.indices[position];
+            let range = pattern.offsets[row]..pattern.offsets[row + 1];
+            for (position, &column) in range.clone().zip(&pattern.indices[range]) {
                 constrained_entry[position] = constrained[row] || constrained[column];
                 if column == row {
                     diagonal[row] = position;

@@ -1,0 +1,99 @@
+//! `structure-solver`: the Timoshenko beam participant, or a structure-only run.
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use protocol::cli::{CommonArgs, init_logging};
+use protocol::scene::Scene;
+use protocol::{ConnectOptions, Timeouts, drive_structure};
+use std::process::ExitCode;
+use structure_solver::{StaticLoad, StructureSolver};
+
+/// Linear Timoshenko beams (Newmark / HHT-α) as the structure participant of a coupled run,
+/// or alone with `--standalone`.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Structure only: apply the scene loads, integrate to `time.end`, write `probes.csv`
+    /// and `structure-summary.json`.
+    #[arg(long, conflicts_with = "static_answer")]
+    standalone: bool,
+    /// Print the static answer (applied loads plus each beam's `analytic_load`) as JSON and exit.
+    #[arg(long = "static")]
+    static_answer: bool,
+}
+
+fn main() -> ExitCode {
+    init_logging("structure");
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("structure-solver: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: Args) -> Result<()> {
+    let scene = args.common.load_scene()?;
+    match scene.scene.dimension {
+        2 => run_dimension::<2>(&args, &scene),
+        3 => run_dimension::<3>(&args, &scene),
+        other => bail!("unsupported dimension {other}"),
+    }
+}
+
+fn run_dimension<const D: usize>(args: &Args, scene: &Scene) -> Result<()> {
+    let mut solver =
+        StructureSolver::<D>::from_scene(scene).context("building the structure model")?;
+    tracing::info!(
+        scene = %scene.scene.name,
+        dimension = D,
+        elements = solver.model.elements.len(),
+        particles = solver.particles.count(),
+        "structure model built"
+    );
+    if args.static_answer {
+        let answer = solver.static_solution(StaticLoad::Analytic)?;
+        let probes: serde_json::Map<String, serde_json::Value> = answer
+            .probes
+            .into_iter()
+            .map(|(name, value)| (name, value.into()))
+            .collect();
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({ "static": probes }))?
+        );
+        return Ok(());
+    }
+    let out = args.common.output_directory(scene);
+    solver.write_outputs_to(&out)?;
+    if args.standalone {
+        let steps = scene.time.steps();
+        solver
+            .run_standalone(steps, scene.time.step)
+            .context("standalone run")?;
+        solver.finish_outputs()?;
+        tracing::info!(steps, out = %out.display(), "standalone run complete");
+        return Ok(());
+    }
+    let run_id = args.common.require_run_id().map_err(anyhow::Error::msg)?;
+    let timeouts = scene
+        .coupling
+        .as_ref()
+        .map(|c| Timeouts::from(&c.timeouts))
+        .unwrap_or_default();
+    let stats = drive_structure(&ConnectOptions::new(run_id, timeouts), &mut solver)
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .context("coupled run")?;
+    tracing::info!(
+        steps = stats.steps,
+        iterations = stats.iterations,
+        compute_seconds = stats.compute_seconds,
+        wait_seconds = stats.wait_seconds,
+        "coupled run complete"
+    );
+    Ok(())
+}
