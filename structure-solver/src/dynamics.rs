@@ -107,6 +107,30 @@ pub struct TimeStepper {
     residual: Vec<f64>,
     internal: Vec<f64>,
     inertial: Vec<f64>,
+    predictor: PredictorCache,
+}
+
+/// K δ⁰ and M a⁰ of the predictor depend only on the step-start state and Δt, so every
+/// coupling iteration of a step after the first reuses them (one matrix pass saved).
+#[derive(Debug, Default)]
+struct PredictorCache {
+    valid: bool,
+    dt: f64,
+    displacement: Vec<f64>,
+    velocity: Vec<f64>,
+    acceleration: Vec<f64>,
+    internal: Vec<f64>,
+    inertial: Vec<f64>,
+}
+
+impl PredictorCache {
+    fn matches(&self, start: &State, dt: f64) -> bool {
+        self.valid
+            && self.dt == dt
+            && self.displacement == start.displacement
+            && self.velocity == start.velocity
+            && self.acceleration == start.acceleration
+    }
 }
 
 fn singular(matrix: &'static str, hint: &'static str) -> impl Fn(FactorError) -> StructureError {
@@ -133,6 +157,7 @@ impl TimeStepper {
             residual: vec![0.0; dofs],
             internal: vec![0.0; dofs],
             inertial: vec![0.0; dofs],
+            predictor: PredictorCache::default(),
         }
     }
 
@@ -251,11 +276,36 @@ impl TimeStepper {
         model.zero_constrained(&mut out.velocity);
         model.zero_constrained(&mut out.acceleration);
 
-        // External force of the scheme.
+        // K δ⁰ and M a⁰ of the predictor (δ⁰ = δⁿ), from the cache when the start is the same.
+        if self.predictor.matches(start, dt) {
+            self.internal.copy_from_slice(&self.predictor.internal);
+            self.inertial.copy_from_slice(&self.predictor.inertial);
+        } else {
+            model.stiffness_and_mass_times(
+                &out.displacement,
+                &mut self.internal,
+                &out.acceleration,
+                &mut self.inertial,
+            );
+            let cache = &mut self.predictor;
+            for (target, source) in [
+                (&mut cache.displacement, &start.displacement),
+                (&mut cache.velocity, &start.velocity),
+                (&mut cache.acceleration, &start.acceleration),
+                (&mut cache.internal, &self.internal),
+                (&mut cache.inertial, &self.inertial),
+            ] {
+                target.clear();
+                target.extend_from_slice(source);
+            }
+            cache.dt = dt;
+            cache.valid = true;
+        }
+
+        // External force of the scheme (HHT: K δⁿ = K δ⁰, just computed).
         match p.scheme {
             Integrator::Newmark => self.external.copy_from_slice(load),
             Integrator::Hht => {
-                model.stiffness_times(&start.displacement, &mut self.internal);
                 for (((e, f1), f0), q0) in self
                     .external
                     .iter_mut()
@@ -273,8 +323,14 @@ impl TimeStepper {
         let velocity_factor = gamma / (beta * dt);
         let acceleration_factor = 1.0 / (beta * dt * dt);
         for iteration in 0..=p.max_iterations {
-            model.stiffness_times(&out.displacement, &mut self.internal);
-            model.mass_times(&out.acceleration, &mut self.inertial);
+            if iteration > 0 {
+                model.stiffness_and_mass_times(
+                    &out.displacement,
+                    &mut self.internal,
+                    &out.acceleration,
+                    &mut self.inertial,
+                );
+            }
             for (((r, e), q), m) in self
                 .residual
                 .iter_mut()

@@ -55,6 +55,32 @@ impl Pattern {
             .map(|k| range.start + k)
     }
 
+    /// y = A x and z = B w for two matrices on this pattern, in one pass over it.
+    pub fn multiply_pair(
+        &self,
+        a: &[f64],
+        x: &[f64],
+        y: &mut [f64],
+        b: &[f64],
+        w: &[f64],
+        z: &mut [f64],
+    ) {
+        for (row, (y_row, z_row)) in y.iter_mut().zip(z.iter_mut()).enumerate() {
+            let range = self.offsets[row]..self.offsets[row + 1];
+            let (mut ay, mut bz) = (0.0, 0.0);
+            for ((&c, va), vb) in self.indices[range.clone()]
+                .iter()
+                .zip(&a[range.clone()])
+                .zip(&b[range])
+            {
+                ay += va * x[c];
+                bz += vb * w[c];
+            }
+            *y_row = ay;
+            *z_row = bz;
+        }
+    }
+
     /// y = A x for the values of a matrix on this pattern.
     pub fn multiply(&self, values: &[f64], x: &[f64], y: &mut [f64]) {
         for (row, out) in y.iter_mut().enumerate() {

@@ -327,6 +327,12 @@ impl<const D: usize> BeamModel<D> {
         self.pattern.multiply(&self.mass, x, y);
     }
 
+    /// K x and M y in one pass (the residual of a time step).
+    pub fn stiffness_and_mass_times(&self, x: &[f64], kx: &mut [f64], y: &[f64], my: &mut [f64]) {
+        self.pattern
+            .multiply_pair(&self.stiffness, x, kx, &self.mass, y, my);
+    }
+
     /// Values of c_k K + c_m M with the constrained rows and columns replaced by identity.
     pub(crate) fn combination(
         &self,

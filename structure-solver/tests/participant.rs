@@ -244,3 +244,49 @@ fn bad_scene_exits_non_zero_naming_the_key() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("structure.beams.0.elements"), "{stderr}");
 }
+
+#[test]
+fn three_dimensional_plate_strip_runs_as_a_participant() {
+    let text = plate_text(20)
+        .replace("dimension = 2", "dimension = 3")
+        .replace("gravity = [0.0, -9.81]", "gravity = [0.0, -9.81, 0.0]")
+        .replace(
+            "start = [0.0, -0.025]",
+            "start = [0.0, -0.025, 0.05]\nwidth = 0.1",
+        )
+        .replace("end = [1.0, -0.025]", "end = [1.0, -0.025, 0.05]")
+        .replace(
+            "distributed_load = [0.0, -20944.35]",
+            "distributed_load = [0.0, -2094.435, 0.0]",
+        );
+    let scene = scene(&text, &[]);
+    let mut solver = StructureSolver::<3>::from_scene(&scene).unwrap();
+    let geometry = solver.declare().unwrap();
+    assert_eq!(geometry.count(), 100 * 5 * 10);
+    let free: Vec<f64> = geometry
+        .positions
+        .chunks_exact(3)
+        .zip(&geometry.flags)
+        .filter(|(_, f)| **f == protocol::FLAG_FREE_SIDE)
+        .map(|(x, _)| x[1])
+        .collect();
+    assert_eq!(free.len(), 100 * 10);
+    assert!(free.iter().all(|y| (y + 0.045).abs() < 1e-12));
+    // Per unit width the strip carries the 2D load, so its static answer is the 2D one.
+    let w = solver.static_solution(StaticLoad::Applied).unwrap().probes[0].1;
+    assert!(relative_error(w, -7.0413e-5) < 1e-4, "{w}");
+    let count = geometry.count();
+    let (forces, mut velocities) = (vec![0.0; 3 * count], vec![0.0; 3 * count]);
+    let (mut positions, mut volumes) = (vec![0.0; 3 * count], vec![0.0; count]);
+    let info = StepInfo {
+        step: 1,
+        iteration: 0,
+        time: 5e-4,
+        dt: 5e-4,
+    };
+    solver.iterate(&info, &forces, &mut velocities).unwrap();
+    solver.accept(&info, &mut positions, &mut volumes).unwrap();
+    // Under the sudden load the plate starts to move down, uniformly across the width.
+    let down: Vec<f64> = velocities.chunks_exact(3).map(|v| v[1]).collect();
+    assert!(down.iter().all(|v| *v <= 1e-15) && down.iter().any(|v| *v < 0.0));
+}
