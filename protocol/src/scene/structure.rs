@@ -489,3 +489,87 @@ impl Beam {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::scene::Scene;
+    use std::path::Path;
+
+    const PLATE: &str = r#"
+[scene]
+name = "plate"
+dimension = 2
+spacing = 0.01
+gravity = [0.0, -9.81]
+[time]
+step = 5e-4
+end = 0.1
+[structure]
+plate = true
+[structure.material]
+density = 2700.0
+young = 6.75e10
+poisson = 0.34
+[[structure.beams]]
+start = [0.0, -0.025]
+end = [1.0, -0.025]
+elements = 20
+height = 0.05
+start_support = "clamped"
+end_support = "clamped"
+free_side = "below"
+analytic_load = [0.0, -19620.0]
+[[structure.probes]]
+name = "midspan_deflection"
+beam = 0
+position = 0.5
+component = "displacement_y"
+"#;
+
+    fn parse(overrides: &[&str]) -> Result<Scene, crate::scene::SceneError> {
+        let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        Scene::parse(PLATE, Path::new("plate.toml"), &overrides)
+    }
+
+    #[test]
+    fn paper_plate_section_parses_with_defaults() {
+        let scene = parse(&[]).unwrap();
+        let s = scene.structure().unwrap();
+        assert!(s.plate && s.self_weight && !s.macneal);
+        assert_eq!(s.alpha, 0.0);
+        assert_eq!(s.beams[0].width, None);
+        assert_eq!(s.newton.max_iterations, 10);
+    }
+
+    #[test]
+    fn range_errors_name_the_key() {
+        for (set, key) in [
+            ("structure.alpha=-0.5", "structure.alpha"),
+            (
+                "structure.material.poisson=0.5",
+                "structure.material.poisson",
+            ),
+            ("structure.beams.0.elements=0", "structure.beams.0.elements"),
+            ("structure.beams.0.height=0.055", "structure.beams.0.height"),
+            ("structure.beams.0.width=0.5", "structure.beams.0.width"),
+            (
+                "structure.probes.0.position=0.525",
+                "structure.probes.0.position",
+            ),
+            ("structure.probes.0.beam=1", "structure.probes.0.beam"),
+            (
+                "structure.probes.0.component=\"rotation_x\"",
+                "structure.probes.0.component",
+            ),
+            (
+                "structure.beams.0.end=[1.005, -0.025]",
+                "structure.beams.0.end",
+            ),
+        ] {
+            let error = parse(&[set]).expect_err(set);
+            assert_eq!(error.key, key, "{set}: {error}");
+        }
+        let error = parse(&["structure.beams.0.supports=\"clamped\""]).expect_err("unknown key");
+        assert!(error.to_string().contains("supports"), "{error}");
+    }
+}
