@@ -15,6 +15,13 @@ pub mod error;
 pub mod kernel;
 pub mod neighbours;
 pub mod operators;
+pub mod output;
+pub mod participant;
 pub mod particles;
+pub mod pressure;
+pub mod setup;
+pub mod solver;
+pub mod stages;
+pub mod timing;
 
 pub use error::FluidError;

@@ -1,0 +1,121 @@
+//! `fluid-solver`: the SPH participant of a coupled run, or a fluid-only run.
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use fluid_solver::output::OutputWriter;
+use fluid_solver::participant::FluidParticipant;
+use fluid_solver::setup;
+use protocol::cli::{CommonArgs, init_logging};
+use protocol::scene::Scene;
+use protocol::{ConnectOptions, Timeouts, drive_fluid};
+use std::process::ExitCode;
+
+/// Incompressible SPH (SPH(2) operators, fictitious-domain bodies) as the fluid participant
+/// of a coupled run, or alone with `--standalone`.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Fluid only (bodies from `fluid.rigid_bodies`, held at rest): integrate to `time.end`,
+    /// write `fluid-probes.csv`, `fluid-timing.json` and the fields.
+    #[arg(long)]
+    standalone: bool,
+}
+
+fn main() -> ExitCode {
+    init_logging("fluid");
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("fluid-solver: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: Args) -> Result<()> {
+    let scene = args.common.load_scene()?;
+    scene.fluid()?;
+    match scene.scene.dimension {
+        2 => run_dimension::<2>(&args, scene),
+        3 => run_dimension::<3>(&args, scene),
+        other => bail!("unsupported dimension {other}"),
+    }
+}
+
+fn run_dimension<const D: usize>(args: &Args, scene: Scene) -> Result<()> {
+    let out = args.common.output_directory(&scene);
+    if args.standalone {
+        return standalone::<D>(&scene, &out);
+    }
+    let run_id = args
+        .common
+        .require_run_id()
+        .map_err(anyhow::Error::msg)?
+        .to_string();
+    let timeouts = scene
+        .coupling
+        .as_ref()
+        .map(|c| Timeouts::from(&c.timeouts))
+        .unwrap_or_default();
+    let mut participant = FluidParticipant::<D>::new(scene, out);
+    let stats = drive_fluid(&ConnectOptions::new(run_id, timeouts), &mut participant)
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .context("coupled run")?;
+    tracing::info!(
+        steps = stats.steps,
+        iterations = stats.iterations,
+        compute_seconds = stats.compute_seconds,
+        wait_seconds = stats.wait_seconds,
+        "coupled run complete"
+    );
+    Ok(())
+}
+
+fn standalone<const D: usize>(scene: &Scene, out: &std::path::Path) -> Result<()> {
+    let mut solver = setup::solver::<D>(scene, None).context("building the particle set")?;
+    tracing::info!(
+        fluid = solver.particles.fluid_count,
+        wall = solver.particles.wall_count,
+        fictitious = solver.particles.fictitious_count(),
+        steps = scene.time.steps(),
+        "standalone fluid run"
+    );
+    let mut output = OutputWriter::new(out, scene.output.fields_every)?;
+    output.maybe_write_fields(&solver)?;
+    let started = std::time::Instant::now();
+    let mut last_log = std::time::Instant::now();
+    for _ in 0..scene.time.steps() {
+        solver
+            .step(scene.time.step)
+            .with_context(|| format!("step {}", solver.step + 1))?;
+        output.write_probes(&solver)?;
+        output.maybe_write_fields(&solver)?;
+        if last_log.elapsed().as_secs_f64() > scene.output.progress_seconds {
+            tracing::info!(step = solver.step, time = solver.time, "progress");
+            last_log = std::time::Instant::now();
+        }
+    }
+    output.write_timing(&solver)?;
+    output.flush()?;
+    let seconds = started.elapsed().as_secs_f64();
+    let particle_steps = (solver.particles.len() as f64) * scene.time.steps() as f64;
+    let mean = solver.timing.mean(1);
+    tracing::info!(
+        wall_seconds = seconds,
+        microseconds_per_particle_step = 1e6 * seconds / particle_steps,
+        neighbours_ms = 1e3 * mean.neighbours,
+        operators_ms = 1e3 * mean.operators,
+        predictor_ms = 1e3 * mean.predictor,
+        ppe_assembly_ms = 1e3 * mean.pressure_assembly,
+        ppe_factorisation_ms = 1e3 * mean.pressure_factorisation,
+        ppe_solve_ms = 1e3 * mean.pressure_solve,
+        projection_ms = 1e3 * mean.projection,
+        update_ms = 1e3 * mean.update,
+        out = %out.display(),
+        "standalone run complete"
+    );
+    Ok(())
+}

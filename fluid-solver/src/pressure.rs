@@ -1,0 +1,429 @@
+//! The pressure Poisson equation (eq. 19): a non-symmetric sparse system, built and
+//! factorised (or preconditioned) once per step and solved once per coupling iteration.
+//!
+//! Two solvers, chosen by `fluid.pressure_solver`:
+//! * [`PressureSolverKind::Lu`]: faer's sparse LU with partial pivoting. The CSR matrix of
+//!   the PPE is the CSC matrix of its transpose, so Aᵀ is factorised and Aᵀᵀ x = b solved.
+//! * [`PressureSolverKind::Bicgstab`]: BiCGSTAB with an ILU(0) preconditioner (right
+//!   preconditioning), warm-started from the previous solution.
+
+use crate::error::FluidError;
+use faer::linalg::solvers::Solve;
+use faer::sparse::{SparseColMat, SymbolicSparseColMat};
+use protocol::scene::fluid::PressureSolverKind;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// A square sparse matrix in CSR form with sorted column indices.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct SparseMatrix {
+    /// `rows + 1` offsets.
+    pub row_offsets: Vec<usize>,
+    /// Column of every entry, sorted within a row.
+    pub columns: Vec<usize>,
+    /// Value of every entry.
+    pub values: Vec<f64>,
+}
+
+impl SparseMatrix {
+    /// Number of rows (= columns).
+    pub fn size(&self) -> usize {
+        self.row_offsets.len().saturating_sub(1)
+    }
+
+    /// Builds a matrix from per-row entry lists (columns need not be sorted; duplicates are
+    /// summed).
+    pub fn from_rows(rows: Vec<Vec<(usize, f64)>>) -> Self {
+        let mut matrix = Self {
+            row_offsets: Vec::with_capacity(rows.len() + 1),
+            ..Default::default()
+        };
+        matrix.row_offsets.push(0);
+        for mut row in rows {
+            row.sort_unstable_by_key(|e| e.0);
+            let mut last: Option<usize> = None;
+            for (c, v) in row {
+                if last == Some(c) {
+                    *matrix.values.last_mut().expect("an entry was pushed") += v;
+                } else {
+                    matrix.columns.push(c);
+                    matrix.values.push(v);
+                    last = Some(c);
+                }
+            }
+            matrix.row_offsets.push(matrix.columns.len());
+        }
+        matrix
+    }
+
+    /// y = A x (rows in parallel).
+    pub fn multiply(&self, x: &[f64], y: &mut [f64]) {
+        y.par_iter_mut()
+            .enumerate()
+            .with_min_len(1024)
+            .for_each(|(r, out)| {
+                let range = self.row_offsets[r]..self.row_offsets[r + 1];
+                *out = self.columns[range.clone()]
+                    .iter()
+                    .zip(&self.values[range])
+                    .map(|(&c, &v)| v * x[c])
+                    .sum();
+            });
+    }
+}
+
+/// ILU(0): L (unit lower) and U share the sparsity of A.
+#[derive(Debug, Clone)]
+struct IncompleteLu {
+    factors: SparseMatrix,
+    diagonal: Vec<usize>,
+}
+
+impl IncompleteLu {
+    fn new(matrix: &SparseMatrix) -> Option<Self> {
+        let n = matrix.size();
+        let mut factors = matrix.clone();
+        let mut diagonal = vec![usize::MAX; n];
+        for r in 0..n {
+            for k in matrix.row_offsets[r]..matrix.row_offsets[r + 1] {
+                if matrix.columns[k] == r {
+                    diagonal[r] = k;
+                }
+            }
+            if diagonal[r] == usize::MAX {
+                return None;
+            }
+        }
+        let mut position = vec![usize::MAX; n];
+        for r in 0..n {
+            let range = factors.row_offsets[r]..factors.row_offsets[r + 1];
+            for k in range.clone() {
+                position[factors.columns[k]] = k;
+            }
+            for k in range.clone() {
+                let c = factors.columns[k];
+                if c >= r {
+                    break;
+                }
+                let pivot = factors.values[diagonal[c]];
+                if pivot == 0.0 {
+                    return None;
+                }
+                let factor = factors.values[k] / pivot;
+                factors.values[k] = factor;
+                for m in diagonal[c] + 1..factors.row_offsets[c + 1] {
+                    let p = position[factors.columns[m]];
+                    if p != usize::MAX {
+                        factors.values[p] -= factor * factors.values[m];
+                    }
+                }
+            }
+            for k in range {
+                position[factors.columns[k]] = usize::MAX;
+            }
+        }
+        Some(Self { factors, diagonal })
+    }
+
+    /// x = (LU)⁻¹ x.
+    fn apply(&self, x: &mut [f64]) {
+        let f = &self.factors;
+        for r in 0..x.len() {
+            let mut sum = x[r];
+            for k in f.row_offsets[r]..self.diagonal[r] {
+                sum -= f.values[k] * x[f.columns[k]];
+            }
+            x[r] = sum;
+        }
+        for r in (0..x.len()).rev() {
+            let mut sum = x[r];
+            for k in self.diagonal[r] + 1..f.row_offsets[r + 1] {
+                sum -= f.values[k] * x[f.columns[k]];
+            }
+            x[r] = sum / f.values[self.diagonal[r]];
+        }
+    }
+}
+
+/// Where a solve ended.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct SolveReport {
+    /// Krylov iterations (0 for LU).
+    pub iterations: usize,
+    /// Final relative residual ‖b − A x‖ / ‖b‖.
+    pub residual: f64,
+}
+
+/// The per-step prepared solver: factorisation or preconditioner of the step's matrix.
+#[derive(Debug)]
+pub enum PreparedSolver {
+    /// Sparse LU of Aᵀ.
+    Lu(Box<faer::sparse::linalg::solvers::Lu<usize, f64>>),
+    /// ILU(0) of A for BiCGSTAB.
+    Bicgstab {
+        preconditioner: IncompleteLuBox,
+        tolerance: f64,
+        max_iterations: usize,
+    },
+}
+
+/// Opaque ILU(0) factors.
+#[derive(Debug)]
+pub struct IncompleteLuBox(IncompleteLu);
+
+/// Identifies a solve in error messages.
+#[derive(Debug, Clone, Copy)]
+pub struct SolveContext {
+    /// Time step index.
+    pub step: u64,
+    /// Coupling iteration.
+    pub iteration: u32,
+}
+
+impl PreparedSolver {
+    /// Factorises or preconditions `matrix` (once per step).
+    pub fn prepare(
+        matrix: &SparseMatrix,
+        kind: PressureSolverKind,
+        tolerance: f64,
+        max_iterations: usize,
+        step: u64,
+    ) -> Result<Self, FluidError> {
+        let n = matrix.size();
+        let fail = |reason: String| FluidError::Factorisation {
+            step,
+            unknowns: n,
+            reason,
+        };
+        match kind {
+            PressureSolverKind::Lu => {
+                // CSR of A = CSC of Aᵀ.
+                let symbolic = SymbolicSparseColMat::new_checked(
+                    n,
+                    n,
+                    matrix.row_offsets.clone(),
+                    None,
+                    matrix.columns.clone(),
+                );
+                let transpose = SparseColMat::new(symbolic, matrix.values.clone());
+                let lu = transpose.sp_lu().map_err(|e| fail(format!("{e:?}")))?;
+                Ok(Self::Lu(Box::new(lu)))
+            }
+            PressureSolverKind::Bicgstab => {
+                let ilu =
+                    IncompleteLu::new(matrix).ok_or_else(|| fail("zero pivot in ILU(0)".into()))?;
+                Ok(Self::Bicgstab {
+                    preconditioner: IncompleteLuBox(ilu),
+                    tolerance,
+                    max_iterations,
+                })
+            }
+        }
+    }
+
+    /// Solves A x = b; `x` holds the warm start on entry (used by BiCGSTAB).
+    pub fn solve(
+        &self,
+        matrix: &SparseMatrix,
+        rhs: &[f64],
+        x: &mut [f64],
+        context: SolveContext,
+    ) -> Result<SolveReport, FluidError> {
+        let n = matrix.size();
+        let rhs_norm = norm(rhs);
+        match self {
+            Self::Lu(lu) => {
+                x.copy_from_slice(rhs);
+                lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(x, n, 1));
+                let mut ax = vec![0.0; n];
+                matrix.multiply(x, &mut ax);
+                let residual = residual_norm(rhs, &ax) / rhs_norm.max(f64::MIN_POSITIVE);
+                if !residual.is_finite() || residual > 1e-6 {
+                    return Err(FluidError::NotConverged {
+                        step: context.step,
+                        iteration: context.iteration,
+                        krylov_iterations: 0,
+                        residual,
+                        tolerance: 1e-6,
+                    });
+                }
+                Ok(SolveReport {
+                    iterations: 0,
+                    residual,
+                })
+            }
+            Self::Bicgstab {
+                preconditioner,
+                tolerance,
+                max_iterations,
+            } => bicgstab(
+                matrix,
+                &preconditioner.0,
+                rhs,
+                x,
+                *tolerance,
+                *max_iterations,
+                context,
+            ),
+        }
+    }
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.par_iter()
+        .with_min_len(4096)
+        .map(|a| a * a)
+        .sum::<f64>()
+        .sqrt()
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.par_iter()
+        .zip(b)
+        .with_min_len(4096)
+        .map(|(x, y)| x * y)
+        .sum()
+}
+
+fn residual_norm(b: &[f64], ax: &[f64]) -> f64 {
+    b.par_iter()
+        .zip(ax)
+        .with_min_len(4096)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Right-preconditioned BiCGSTAB (van der Vorst 1992).
+fn bicgstab(
+    a: &SparseMatrix,
+    m: &IncompleteLu,
+    b: &[f64],
+    x: &mut [f64],
+    tolerance: f64,
+    max_iterations: usize,
+    context: SolveContext,
+) -> Result<SolveReport, FluidError> {
+    let n = a.size();
+    let b_norm = norm(b);
+    if b_norm == 0.0 {
+        x.fill(0.0);
+        return Ok(SolveReport {
+            iterations: 0,
+            residual: 0.0,
+        });
+    }
+    let mut r = vec![0.0; n];
+    a.multiply(x, &mut r);
+    r.par_iter_mut().zip(b).for_each(|(r, b)| *r = b - *r);
+    let mut residual = norm(&r) / b_norm;
+    if residual <= tolerance {
+        return Ok(SolveReport {
+            iterations: 0,
+            residual,
+        });
+    }
+    let r0 = r.clone();
+    let (mut rho, mut alpha, mut omega) = (1.0, 1.0, 1.0);
+    let mut v = vec![0.0; n];
+    let mut p = vec![0.0; n];
+    let mut p_hat = vec![0.0; n];
+    let mut s_hat = vec![0.0; n];
+    let mut t = vec![0.0; n];
+    for iteration in 1..=max_iterations {
+        let rho_next = dot(&r0, &r);
+        if rho_next == 0.0 || !rho_next.is_finite() {
+            break;
+        }
+        let beta = (rho_next / rho) * (alpha / omega);
+        rho = rho_next;
+        p.par_iter_mut()
+            .zip(&r)
+            .zip(&v)
+            .for_each(|((p, r), v)| *p = r + beta * (*p - omega * v));
+        p_hat.copy_from_slice(&p);
+        m.apply(&mut p_hat);
+        a.multiply(&p_hat, &mut v);
+        alpha = rho / dot(&r0, &v);
+        // s = r − α v, stored in r.
+        r.par_iter_mut().zip(&v).for_each(|(r, v)| *r -= alpha * v);
+        x.par_iter_mut()
+            .zip(&p_hat)
+            .for_each(|(x, p)| *x += alpha * p);
+        residual = norm(&r) / b_norm;
+        if residual <= tolerance {
+            return Ok(SolveReport {
+                iterations: iteration,
+                residual,
+            });
+        }
+        s_hat.copy_from_slice(&r);
+        m.apply(&mut s_hat);
+        a.multiply(&s_hat, &mut t);
+        omega = dot(&t, &r) / dot(&t, &t);
+        x.par_iter_mut()
+            .zip(&s_hat)
+            .for_each(|(x, s)| *x += omega * s);
+        r.par_iter_mut().zip(&t).for_each(|(r, t)| *r -= omega * t);
+        residual = norm(&r) / b_norm;
+        if residual <= tolerance {
+            return Ok(SolveReport {
+                iterations: iteration,
+                residual,
+            });
+        }
+        if !residual.is_finite() || omega == 0.0 {
+            break;
+        }
+    }
+    Err(FluidError::NotConverged {
+        step: context.step,
+        iteration: context.iteration,
+        krylov_iterations: max_iterations,
+        residual,
+        tolerance,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A non-symmetric 1D convection–diffusion matrix: LU and BiCGSTAB agree with the
+    /// manufactured solution.
+    #[test]
+    fn both_solvers_solve_a_nonsymmetric_system() {
+        let n = 400;
+        let rows: Vec<Vec<(usize, f64)>> = (0..n)
+            .map(|i| {
+                let mut row = vec![(i, 2.5)];
+                if i > 0 {
+                    row.push((i - 1, -1.4));
+                }
+                if i + 1 < n {
+                    row.push((i + 1, -0.6));
+                }
+                row
+            })
+            .collect();
+        let a = SparseMatrix::from_rows(rows);
+        let exact: Vec<f64> = (0..n).map(|i| (i as f64 * 0.05).sin()).collect();
+        let mut b = vec![0.0; n];
+        a.multiply(&exact, &mut b);
+        let context = SolveContext {
+            step: 1,
+            iteration: 0,
+        };
+        for kind in [PressureSolverKind::Lu, PressureSolverKind::Bicgstab] {
+            let solver = PreparedSolver::prepare(&a, kind, 1e-12, 500, 1).expect("prepares");
+            let mut x = vec![0.0; n];
+            solver.solve(&a, &b, &mut x, context).expect("solves");
+            let error = x
+                .iter()
+                .zip(&exact)
+                .map(|(x, e)| (x - e).abs())
+                .fold(0.0, f64::max);
+            assert!(error < 1e-9, "{kind:?}: error {error}");
+        }
+    }
+}

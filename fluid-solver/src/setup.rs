@@ -1,0 +1,155 @@
+//! Building a solver from a scene (and, in coupled runs, the structure's geometry).
+
+use crate::error::FluidError;
+use crate::kernel::Kernel;
+use crate::particles::{Particles, lattice};
+use crate::solver::{FluidSolver, Settings};
+use crate::stages::{FictitiousBodies, FreeSurface, Gravity, Shifting, Stages, Viscosity, Walls};
+use protocol::Geometry;
+use protocol::scene::Scene;
+use protocol::scene::fluid::{Effect, Fluid, parse_side};
+
+/// Settings and stages from the `[fluid]` and `[scene]` sections.
+pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidError> {
+    let fluid = scene
+        .fluid()
+        .map_err(|e| FluidError::Scene(e.to_string()))?;
+    let info = &scene.scene;
+    let settings = Settings {
+        rest_density: fluid.density,
+        spacing: info.spacing,
+        kernel: Kernel::new(
+            fluid.kernel.into(),
+            fluid.smoothing_ratio * info.spacing,
+            info.dimension,
+        ),
+        conditioning_floor: fluid.conditioning_floor,
+        pressure_solver: fluid.pressure_solver,
+        pressure_tolerance: fluid.pressure_tolerance,
+        pressure_max_iterations: fluid.pressure_max_iterations as usize,
+    };
+    let stages = Stages {
+        gravity: fluid.has(Effect::Gravity).then(|| Gravity {
+            acceleration: info.gravity.clone(),
+        }),
+        viscosity: fluid.has(Effect::Viscosity).then_some(Viscosity {
+            dynamic_viscosity: fluid.viscosity,
+        }),
+        free_surface: fluid.has(Effect::FreeSurface).then_some(FreeSurface {
+            threshold: fluid.free_surface_threshold,
+        }),
+        walls: fluid.has(Effect::Walls).then_some(Walls),
+        bodies: fluid
+            .has(Effect::FictitiousBodies)
+            .then_some(FictitiousBodies),
+        shifting: fluid.has(Effect::Shifting).then_some(Shifting {
+            coefficient: fluid.shifting_coefficient,
+        }),
+    };
+    Ok((settings, stages))
+}
+
+fn corner<const D: usize>(v: &[f64]) -> [f64; D] {
+    std::array::from_fn(|a| v[a])
+}
+
+fn inside<const D: usize>(x: &[f64; D], min: &[f64], max: &[f64]) -> bool {
+    (0..D).all(|a| x[a] > min[a] && x[a] < max[a])
+}
+
+/// The particle set of a scene. Fictitious particles come from `geometry` (coupled runs)
+/// or, without it, from `fluid.rigid_bodies`. Water lattice points inside a wall or body box
+/// are dropped.
+pub fn particles<const D: usize>(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+) -> Result<Particles<D>, FluidError> {
+    let fluid: &Fluid = scene
+        .fluid()
+        .map_err(|e| FluidError::Scene(e.to_string()))?;
+    let d = scene.scene.spacing;
+    if scene.scene.dimension != D {
+        return Err(FluidError::Scene(format!(
+            "scene.dimension is {}, solver built for {D}",
+            scene.scene.dimension
+        )));
+    }
+    let volume = d.powi(D as i32);
+    let mut fictitious: Vec<([f64; D], f64, u32)> = Vec::new();
+    let mut solid_boxes: Vec<(&[f64], &[f64])> = fluid
+        .walls
+        .iter()
+        .map(|w| (&w.min[..], &w.max[..]))
+        .collect();
+    match geometry {
+        Some(g) => {
+            if g.dimension != D {
+                return Err(FluidError::Geometry(format!(
+                    "dimension {} does not match the scene's {D}",
+                    g.dimension
+                )));
+            }
+            if g.positions.len() != g.count() * D || g.flags.len() != g.count() {
+                return Err(FluidError::Geometry(
+                    "positions, volumes and flags have inconsistent lengths".into(),
+                ));
+            }
+            if !fluid.has(Effect::FictitiousBodies) && g.count() > 0 {
+                return Err(FluidError::Geometry(
+                    "the structure declares fictitious particles but fluid.effects lacks \"fictitious-bodies\"".into(),
+                ));
+            }
+            for k in 0..g.count() {
+                fictitious.push((corner(&g.positions[k * D..]), g.volumes[k], g.flags[k]));
+            }
+        }
+        None => {
+            for body in &fluid.rigid_bodies {
+                solid_boxes.push((&body.min, &body.max));
+                let sides: Vec<(usize, f64)> = body
+                    .free_sides
+                    .iter()
+                    .filter_map(|s| parse_side(s, D))
+                    .collect();
+                for x in lattice::<D>(corner(&body.min), corner(&body.max), d) {
+                    let free = sides.iter().any(|&(axis, sign)| {
+                        if sign < 0.0 {
+                            x[axis] - body.min[axis] < d
+                        } else {
+                            body.max[axis] - x[axis] < d
+                        }
+                    });
+                    fictitious.push((x, volume, if free { protocol::FLAG_FREE_SIDE } else { 0 }));
+                }
+            }
+        }
+    }
+    let mut water = Vec::new();
+    for block in &fluid.blocks {
+        for x in lattice::<D>(corner(&block.min), corner(&block.max), d) {
+            if !solid_boxes.iter().any(|(lo, hi)| inside(&x, lo, hi)) {
+                water.push((x, volume));
+            }
+        }
+    }
+    let mut walls = Vec::new();
+    for wall in &fluid.walls {
+        for x in lattice::<D>(corner(&wall.min), corner(&wall.max), d) {
+            walls.push((x, volume));
+        }
+    }
+    Ok(Particles::from_parts(&water, &walls, &fictitious))
+}
+
+/// A solver for `scene`, with the structure's fictitious particles when coupled.
+pub fn solver<const D: usize>(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+) -> Result<FluidSolver<D>, FluidError> {
+    let (settings, stages) = settings_and_stages(scene)?;
+    Ok(FluidSolver::new(
+        settings,
+        stages,
+        particles::<D>(scene, geometry)?,
+    ))
+}

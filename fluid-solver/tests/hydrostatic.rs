@@ -1,0 +1,97 @@
+//! Hydrostatic tank, fluid only (tests/tank.toml): 1 m × 2 m of water at d = 10 mm,
+//! rigid walls, free surface. After 0.5 s (1 000 steps) the fluid must still be at rest and
+//! the pressure hydrostatic.
+
+use fluid_solver::setup;
+use protocol::scene::Scene;
+use std::path::Path;
+
+const DENSITY: f64 = 1000.0;
+const GRAVITY: f64 = 9.81;
+const DEPTH: f64 = 2.0;
+
+fn scene(overrides: &[&str]) -> Scene {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/tank.toml");
+    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    Scene::load(&path, &overrides).expect("tank scene parses")
+}
+
+#[test]
+fn hydrostatic_tank_stays_at_rest_with_hydrostatic_pressure() {
+    let scene = scene(&[]);
+    let mut solver = setup::solver::<2>(&scene, None).expect("solver builds");
+    let nf = solver.particles.fluid_count;
+    assert_eq!(nf, 20_000);
+    let steps = scene.time.steps();
+    assert_eq!(steps, 1000);
+    let mut max_speed: f64 = 0.0;
+    for _ in 0..steps {
+        solver.step(scene.time.step).expect("step succeeds");
+        for i in 0..nf {
+            let u = solver.particles.u(i);
+            max_speed = max_speed.max(u[0].hypot(u[1]));
+        }
+    }
+    assert!((solver.time - 0.5).abs() < 1e-12);
+    // Least-squares line p = p0 + s y over all fluid particles: p0 is the bottom pressure.
+    let (mut sy, mut sp, mut syy, mut syp) = (0.0, 0.0, 0.0, 0.0);
+    let (mut worst, mut worst_surface_corrected): (f64, f64) = (0.0, 0.0);
+    let scale = DENSITY * GRAVITY * DEPTH;
+    let surface = DEPTH - 0.5 * scene.scene.spacing; // p = 0 on the top particle layer
+    for i in 0..nf {
+        let y = solver.particles.x(i)[1];
+        let p = solver.particles.pressure[i];
+        sy += y;
+        sp += p;
+        syy += y * y;
+        syp += y * p;
+        worst = worst.max((p - DENSITY * GRAVITY * (DEPTH - y)).abs() / scale);
+        worst_surface_corrected =
+            worst_surface_corrected.max((p - DENSITY * GRAVITY * (surface - y)).abs() / scale);
+    }
+    let n = nf as f64;
+    let slope = (n * syp - sy * sp) / (n * syy - sy * sy);
+    let bottom = (sp - slope * sy) / n;
+    let bottom_error = (bottom - scale) / scale;
+    println!(
+        "hydrostatic tank after {steps} steps: max speed {max_speed:.2e} m/s; bottom pressure {bottom:.1} Pa vs \
+         ρgH = {scale:.1} Pa ({:+.3} %); dp/dy = {slope:.2} Pa/m vs −ρg = {:.2}; max |p − ρg(H − y)| = {:.3} % \
+         of ρgH ({:.1e} against the discrete surface y = H − d/2)",
+        100.0 * bottom_error,
+        -DENSITY * GRAVITY,
+        100.0 * worst,
+        worst_surface_corrected
+    );
+    assert!(max_speed < 1e-3, "spurious speed {max_speed} m/s");
+    assert!(
+        bottom_error.abs() < 0.01,
+        "bottom pressure off by {:.3} %",
+        100.0 * bottom_error
+    );
+    assert!((slope + DENSITY * GRAVITY).abs() < 1e-3 * DENSITY * GRAVITY);
+    // The only profile error is the half spacing between the top particle layer (p = 0)
+    // and the water line: 0.25 % of ρgH.
+    assert!(
+        worst < 0.003,
+        "pressure profile error {:.3} %",
+        100.0 * worst
+    );
+}
+
+/// The walls stage is needed: without it the scene's wall boxes are rejected by name.
+#[test]
+fn wall_boxes_without_the_walls_effect_are_rejected() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/tank.toml");
+    let error =
+        Scene::load(&path, &["fluid.effects=[\"gravity\"]".to_string()]).expect_err("rejected");
+    assert_eq!(error.key, "fluid.walls");
+    let error = Scene::load(
+        &path,
+        &["fluid.effects=[\"gravity\", \"surface-tension\"]".to_string()],
+    )
+    .expect_err("unknown effect rejected");
+    assert!(error.key.starts_with("fluid.effects"), "{error}");
+    let error = Scene::load(&path, &["fluid.smoothing_ratio=3.0".to_string()]).expect_err("range");
+    assert_eq!(error.key, "fluid.smoothing_ratio");
+    assert!(error.message.contains("[1, 2]"), "{error}");
+}
