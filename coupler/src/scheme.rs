@@ -84,8 +84,8 @@ struct Loop {
     measure: Box<dyn Measure>,
     implicit: bool,
     dt: f64,
-    /// Interface velocities of the last accepted step: the predictor of the next step.
-    accepted: Vec<f64>,
+    /// The structure's velocities ũ of the last accepted step: the predictor of the next step.
+    predictor: Vec<f64>,
     /// Current iterate u^l, next iterate, residual, unrelaxed structural velocity ũ.
     u: Vec<f64>,
     next: Vec<f64>,
@@ -113,7 +113,7 @@ impl Loop {
             omega_last: f64::NAN,
             ..StepRow::default()
         };
-        self.u.copy_from_slice(&self.accepted);
+        self.u.copy_from_slice(&self.predictor);
         self.accelerator.start_step();
         self.measure.start_step();
         let max = if self.implicit {
@@ -208,15 +208,18 @@ impl Loop {
             }
             break;
         }
-        // The structure's own velocities of the last iteration are the accepted interface state.
-        self.accepted.copy_from_slice(&self.tilde);
+        // The fluid keeps the velocities it imposed in the last iteration (its state is F(u));
+        // the structure's ũ predicts the next step. At convergence the two agree to within
+        // the tolerance; in CSS the fluid lags one step behind, which is what makes CSS
+        // unstable under strong added mass.
+        self.predictor.copy_from_slice(&self.tilde);
         let info = StepInfo {
             step,
             iteration: row.iterations,
             time,
             dt: self.dt,
         };
-        let times = link.accept(&info, &self.accepted)?;
+        let times = link.accept(&info, &self.u)?;
         row.fluid_seconds += times.fluid;
         row.structure_seconds += times.structure;
         self.exchange_wall += times.wall;
@@ -263,7 +266,7 @@ pub fn run(
         measure,
         implicit,
         dt: scene.time.step,
-        accepted: vec![0.0; len],
+        predictor: vec![0.0; len],
         u: vec![0.0; len],
         next: vec![0.0; len],
         residual: vec![0.0; len],

@@ -94,9 +94,9 @@ pub trait FluidHandler {
         forces: &mut [f64],
     ) -> Result<(), HandlerError>;
 
-    /// Accept the last iteration as the state at `info.time`. `velocities` are the accepted
-    /// fictitious velocities; `positions` and `volumes` are the structure's fictitious
-    /// particles at t^{n+1}.
+    /// Accept the last iteration as the state at `info.time`. `velocities` are the fictitious
+    /// velocities that the last iteration imposed (the fluid state is the result of them);
+    /// `positions` and `volumes` are the structure's fictitious particles at t^{n+1}.
     fn accept(
         &mut self,
         info: &StepInfo,

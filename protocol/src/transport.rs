@@ -442,6 +442,9 @@ impl Endpoint {
                 return Ok((peer.role, sample));
             }
         }
+        // A peer found gone: reported after one more pass over the subscribers, so that
+        // messages it sent before leaving (e.g. a Finish) are still read.
+        let mut lost: Option<TransportError> = None;
         loop {
             for peer in &mut self.peers {
                 loop {
@@ -460,6 +463,9 @@ impl Endpoint {
                             status: header.status(),
                             text: header.text(),
                         });
+                    }
+                    if header.command() == Some(Command::Finish) {
+                        peer.departed = true;
                     }
                     if accept(peer.role, &header) {
                         return Ok((peer.role, sample));
@@ -480,12 +486,15 @@ impl Endpoint {
                     }
                 }
             }
+            if let Some(error) = lost {
+                return Err(error);
+            }
             // Nothing yet: sleep until woken or the poll interval passes.
             let _ = self.listener.timed_wait(|_| {}, POLL);
             self.check_signal()?;
             polls += 1;
             if polls % CLEANUP_EVERY == 0 {
-                self.check_peers()?;
+                lost = self.check_peers().err();
             }
             if start.elapsed() > timeout {
                 return Err(TransportError::PeerHung {

@@ -229,3 +229,120 @@ pub fn shm_entries() -> Vec<String> {
     entries.sort();
     entries
 }
+
+/// A run of the real coupler with the two model participants (`tests/scenes/added-mass.toml`).
+#[derive(Debug, Default, Clone)]
+pub struct ModelRun {
+    /// `--set` overrides for the coupler's scene.
+    pub scene: Vec<String>,
+    /// Extra arguments of `model-fluid`.
+    pub fluid: Vec<String>,
+    /// Extra arguments of `model-structure`.
+    pub structure: Vec<String>,
+}
+
+/// The three outcomes (coupler, fluid, structure) and the output directory of a run.
+#[derive(Debug)]
+pub struct Finished {
+    pub run_id: String,
+    pub out: PathBuf,
+    pub coupler: Outcome,
+    pub fluid: Outcome,
+    pub structure: Outcome,
+}
+
+impl Finished {
+    pub fn all_succeeded(&self) -> bool {
+        self.coupler.success() && self.fluid.success() && self.structure.success()
+    }
+
+    /// Rows of `coupling.csv`.
+    pub fn steps(&self) -> Vec<HashMap<String, String>> {
+        read_csv(&self.out.join("coupling.csv"))
+    }
+
+    /// Rows of `iterations.csv`.
+    pub fn iterations(&self) -> Vec<HashMap<String, String>> {
+        read_csv(&self.out.join("iterations.csv"))
+    }
+
+    /// All three logs, for failure messages.
+    pub fn logs(&self) -> String {
+        format!(
+            "--- coupler ({:?})\n{}\n--- fluid ({:?})\n{}\n--- structure ({:?})\n{}",
+            self.coupler.status,
+            self.coupler.log,
+            self.fluid.status,
+            self.fluid.log,
+            self.structure.status,
+            self.structure.log
+        )
+    }
+}
+
+impl ModelRun {
+    pub fn new(scene: &[&str]) -> Self {
+        Self {
+            scene: scene.iter().map(|s| s.to_string()).collect(),
+            ..Self::default()
+        }
+    }
+
+    pub fn fluid(mut self, args: &[&str]) -> Self {
+        self.fluid.extend(args.iter().map(|s| s.to_string()));
+        self
+    }
+
+    pub fn structure(mut self, args: &[&str]) -> Self {
+        self.structure.extend(args.iter().map(|s| s.to_string()));
+        self
+    }
+
+    /// Starts the three processes.
+    pub fn start(&self, tag: &str) -> (String, PathBuf, Vec<Process>) {
+        let run_id = unique_run_id(tag);
+        let out = output_dir(&run_id);
+        let scene = repo_root().join("tests/scenes/added-mass.toml");
+        let mut coupler_args = vec![
+            "--scene".to_string(),
+            scene.display().to_string(),
+            "--run-id".into(),
+            run_id.clone(),
+            "--out".into(),
+            out.display().to_string(),
+        ];
+        for s in &self.scene {
+            coupler_args.push("--set".into());
+            coupler_args.push(s.clone());
+        }
+        let with_id = |extra: &[String]| {
+            let mut a = vec!["--run-id".to_string(), run_id.clone()];
+            a.extend(extra.iter().cloned());
+            a
+        };
+        let processes = vec![
+            spawn("coupler", &bin("coupler"), &coupler_args, &out),
+            spawn("fluid", &bin("model-fluid"), &with_id(&self.fluid), &out),
+            spawn(
+                "structure",
+                &bin("model-structure"),
+                &with_id(&self.structure),
+                &out,
+            ),
+        ];
+        (run_id, out, processes)
+    }
+
+    /// Starts the run and waits for it (watchdog: 60 s).
+    pub fn run(&self, tag: &str) -> Finished {
+        let (run_id, out, mut processes) = self.start(tag);
+        let mut outcomes = wait_all(&mut processes, Duration::from_secs(60)).into_iter();
+        Finished {
+            run_id,
+            out,
+            coupler: outcomes.next().expect("coupler"),
+            fluid: outcomes.next().expect("fluid"),
+            structure: outcomes.next().expect("structure"),
+        }
+    }
+}
