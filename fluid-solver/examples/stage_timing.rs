@@ -39,8 +39,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut krylov = 0;
     for n in 1..=steps {
         for l in 0..iterations {
-            // A small velocity perturbation per iteration, like an Aitken sequence would give.
-            let w = 1e-6 * f64::from(l) / f64::from(iterations);
+            // Plate velocity guesses converging geometrically (ratio 0.4, like Aitken) to a
+            // step-dependent value of the benchmark's magnitude (~1e-2 m/s changes per step).
+            let target = 1e-2 * (0.3 * n as f64).sin();
+            let w = target * (1.0 - 0.4f64.powi(l as i32 + 1));
             let velocities: Vec<f64> = rest
                 .iter()
                 .enumerate()

@@ -145,6 +145,82 @@ impl IncompleteLu {
     }
 }
 
+/// Two-level correction: piecewise-constant aggregates, Galerkin coarse matrix
+/// A_c = Pᵀ A P factorised densely. It removes the smooth error modes (the whole-column
+/// pressure shift of the added-mass response) that ILU(0) alone reduces slowly.
+#[derive(Debug)]
+pub struct CoarseCorrection {
+    /// Aggregate of every unknown (`u32::MAX`: not in the coarse space).
+    aggregate: Vec<u32>,
+    size: usize,
+    lu: faer::linalg::solvers::PartialPivLu<f64>,
+}
+
+impl CoarseCorrection {
+    /// Builds A_c from `aggregate` (one id per unknown, ids `0..size`).
+    pub fn new(matrix: &SparseMatrix, aggregate: Vec<u32>, size: usize) -> Self {
+        let mut coarse = faer::Mat::<f64>::zeros(size, size);
+        for r in 0..matrix.size() {
+            let ar = aggregate[r];
+            if ar == u32::MAX {
+                continue;
+            }
+            for k in matrix.row_offsets[r]..matrix.row_offsets[r + 1] {
+                let ac = aggregate[matrix.columns[k]];
+                if ac != u32::MAX {
+                    coarse[(ar as usize, ac as usize)] += matrix.values[k];
+                }
+            }
+        }
+        Self {
+            aggregate,
+            size,
+            lu: coarse.partial_piv_lu(),
+        }
+    }
+
+    /// z += P A_c⁻¹ Pᵀ r.
+    fn apply(&self, r: &[f64], z: &mut [f64]) {
+        let mut coarse = vec![0.0; self.size];
+        for (value, &a) in r.iter().zip(&self.aggregate) {
+            if a != u32::MAX {
+                coarse[a as usize] += value;
+            }
+        }
+        self.lu
+            .solve_in_place(faer::MatMut::from_column_major_slice_mut(
+                &mut coarse,
+                self.size,
+                1,
+            ));
+        for (value, &a) in z.iter_mut().zip(&self.aggregate) {
+            if a != u32::MAX {
+                *value += coarse[a as usize];
+            }
+        }
+    }
+}
+
+/// ILU(0) smoothing followed by the coarse correction.
+#[derive(Debug)]
+pub struct Preconditioner {
+    ilu: IncompleteLu,
+    coarse: Option<CoarseCorrection>,
+}
+
+impl Preconditioner {
+    /// z = M⁻¹ r; `scratch` has the length of r.
+    fn apply(&self, matrix: &SparseMatrix, r: &[f64], z: &mut [f64], scratch: &mut [f64]) {
+        z.copy_from_slice(r);
+        self.ilu.apply(z);
+        if let Some(coarse) = &self.coarse {
+            matrix.multiply(z, scratch);
+            scratch.par_iter_mut().zip(r).for_each(|(s, r)| *s = r - *s);
+            coarse.apply(scratch, z);
+        }
+    }
+}
+
 /// Where a solve ended.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct SolveReport {
@@ -158,18 +234,14 @@ pub struct SolveReport {
 #[derive(Debug)]
 pub enum PreparedSolver {
     /// Sparse LU of Aᵀ.
-    Lu(Box<faer::sparse::linalg::solvers::Lu<usize, f64>>),
-    /// ILU(0) of A for BiCGSTAB.
+    Lu(faer::sparse::linalg::solvers::Lu<usize, f64>),
+    /// ILU(0) (+ coarse correction) of A for BiCGSTAB.
     Bicgstab {
-        preconditioner: IncompleteLuBox,
+        preconditioner: Box<Preconditioner>,
         tolerance: f64,
         max_iterations: usize,
     },
 }
-
-/// Opaque ILU(0) factors.
-#[derive(Debug)]
-pub struct IncompleteLuBox(IncompleteLu);
 
 /// Identifies a solve in error messages.
 #[derive(Debug, Clone, Copy)]
@@ -181,13 +253,15 @@ pub struct SolveContext {
 }
 
 impl PreparedSolver {
-    /// Factorises or preconditions `matrix` (once per step).
+    /// Factorises or preconditions `matrix` (once per step). `aggregates` (one coarse id
+    /// per unknown and the number of ids) enables the two-level BiCGSTAB preconditioner.
     pub fn prepare(
         matrix: &SparseMatrix,
         kind: PressureSolverKind,
         tolerance: f64,
         max_iterations: usize,
         step: u64,
+        aggregates: Option<(Vec<u32>, usize)>,
     ) -> Result<Self, FluidError> {
         let n = matrix.size();
         let fail = |reason: String| FluidError::Factorisation {
@@ -207,13 +281,16 @@ impl PreparedSolver {
                 );
                 let transpose = SparseColMat::new(symbolic, matrix.values.clone());
                 let lu = transpose.sp_lu().map_err(|e| fail(format!("{e:?}")))?;
-                Ok(Self::Lu(Box::new(lu)))
+                Ok(Self::Lu(lu))
             }
             PressureSolverKind::Bicgstab => {
                 let ilu =
                     IncompleteLu::new(matrix).ok_or_else(|| fail("zero pivot in ILU(0)".into()))?;
+                let coarse = aggregates
+                    .filter(|a| a.1 > 0)
+                    .map(|(a, size)| CoarseCorrection::new(matrix, a, size));
                 Ok(Self::Bicgstab {
-                    preconditioner: IncompleteLuBox(ilu),
+                    preconditioner: Box::new(Preconditioner { ilu, coarse }),
                     tolerance,
                     max_iterations,
                 })
@@ -258,7 +335,7 @@ impl PreparedSolver {
                 max_iterations,
             } => bicgstab(
                 matrix,
-                &preconditioner.0,
+                preconditioner,
                 rhs,
                 x,
                 *tolerance,
@@ -297,7 +374,7 @@ fn residual_norm(b: &[f64], ax: &[f64]) -> f64 {
 /// Right-preconditioned BiCGSTAB (van der Vorst 1992).
 fn bicgstab(
     a: &SparseMatrix,
-    m: &IncompleteLu,
+    m: &Preconditioner,
     b: &[f64],
     x: &mut [f64],
     tolerance: f64,
@@ -330,6 +407,7 @@ fn bicgstab(
     let mut p_hat = vec![0.0; n];
     let mut s_hat = vec![0.0; n];
     let mut t = vec![0.0; n];
+    let mut scratch = vec![0.0; n];
     for iteration in 1..=max_iterations {
         let rho_next = dot(&r0, &r);
         if rho_next == 0.0 || !rho_next.is_finite() {
@@ -341,8 +419,7 @@ fn bicgstab(
             .zip(&r)
             .zip(&v)
             .for_each(|((p, r), v)| *p = r + beta * (*p - omega * v));
-        p_hat.copy_from_slice(&p);
-        m.apply(&mut p_hat);
+        m.apply(a, &p, &mut p_hat, &mut scratch);
         a.multiply(&p_hat, &mut v);
         alpha = rho / dot(&r0, &v);
         // s = r − α v, stored in r.
@@ -357,8 +434,7 @@ fn bicgstab(
                 residual,
             });
         }
-        s_hat.copy_from_slice(&r);
-        m.apply(&mut s_hat);
+        m.apply(a, &r, &mut s_hat, &mut scratch);
         a.multiply(&s_hat, &mut t);
         omega = dot(&t, &r) / dot(&t, &t);
         x.par_iter_mut()
@@ -415,7 +491,9 @@ mod tests {
             iteration: 0,
         };
         for kind in [PressureSolverKind::Lu, PressureSolverKind::Bicgstab] {
-            let solver = PreparedSolver::prepare(&a, kind, 1e-12, 500, 1).expect("prepares");
+            let aggregates = Some(((0..n).map(|i| (i / 20) as u32).collect(), n / 20));
+            let solver =
+                PreparedSolver::prepare(&a, kind, 1e-12, 500, 1, aggregates).expect("prepares");
             let mut x = vec![0.0; n];
             solver.solve(&a, &b, &mut x, context).expect("solves");
             let error = x

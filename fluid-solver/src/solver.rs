@@ -23,6 +23,10 @@ use protocol::scene::fluid::PressureSolverKind;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+/// Target number of coarse aggregates of the two-level PPE preconditioner (a dense LU of
+/// this size is factorised once per step).
+pub const COARSE_AGGREGATES: usize = 200;
+
 /// Material and numerical settings of the fluid.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Settings {
@@ -65,6 +69,9 @@ struct StepFrame<const D: usize> {
     /// Fictitious velocities of the last iteration.
     body_velocity: Vec<f64>,
     iterations: u32,
+    /// (right-hand side, solution) pairs of this step's solves: the first guess of a later
+    /// iteration is their least-squares combination (the matrix is the same all step).
+    history: Vec<(Vec<f64>, Vec<f64>)>,
 }
 
 /// The fluid solver: particles, stages and the current step's frozen data.
@@ -272,6 +279,7 @@ impl<const D: usize> FluidSolver<D> {
         self.timing.stop(Stage::PressureAssembly, timer);
 
         let timer = self.timing.start();
+        let aggregates = self.aggregates(&free_surface, body.as_ref());
         let s = &self.settings;
         let solver = PreparedSolver::prepare(
             &matrix,
@@ -279,6 +287,7 @@ impl<const D: usize> FluidSolver<D> {
             s.pressure_tolerance,
             s.pressure_max_iterations,
             step,
+            Some(aggregates),
         )?;
         self.timing.stop(Stage::PressureFactorisation, timer);
 
@@ -303,7 +312,56 @@ impl<const D: usize> FluidSolver<D> {
             pressure,
             body_velocity: Vec::new(),
             iterations: 0,
+            history: Vec::new(),
         })
+    }
+
+    /// Coarse aggregates of the PPE unknowns for the two-level preconditioner: boxes of a
+    /// uniform grid sized for about [`COARSE_AGGREGATES`] boxes. Dirichlet (free-surface)
+    /// unknowns stay out of the coarse space.
+    fn aggregates(&self, free_surface: &[bool], body: Option<&BodyFrame<D>>) -> (Vec<u32>, usize) {
+        let particles = &self.particles;
+        let (nf, start) = (particles.fluid_count, particles.fictitious_start());
+        let count = if body.is_some() {
+            particles.fictitious_count()
+        } else {
+            0
+        };
+        let particle = |u: usize| if u < nf { u } else { start + u - nf };
+        let unknowns = nf + count;
+        let mut lo = [f64::INFINITY; D];
+        let mut hi = [f64::NEG_INFINITY; D];
+        for u in 0..unknowns {
+            let x = particles.x(particle(u));
+            for a in 0..D {
+                lo[a] = lo[a].min(x[a]);
+                hi[a] = hi[a].max(x[a]);
+            }
+        }
+        let volume: f64 = (0..D)
+            .map(|a| (hi[a] - lo[a]).max(self.settings.spacing))
+            .product();
+        let edge = (volume / COARSE_AGGREGATES as f64)
+            .powf(1.0 / D as f64)
+            .max(2.0 * self.settings.spacing);
+        let cells: [usize; D] =
+            std::array::from_fn(|a| ((hi[a] - lo[a]) / edge).floor() as usize + 1);
+        let mut id_of_cell = std::collections::HashMap::new();
+        let mut aggregate = vec![u32::MAX; unknowns];
+        for (u, slot) in aggregate.iter_mut().enumerate() {
+            if u < nf && free_surface[u] {
+                continue;
+            }
+            let x = particles.x(particle(u));
+            let mut cell = 0;
+            for a in (0..D).rev() {
+                cell =
+                    cell * cells[a] + (((x[a] - lo[a]) / edge).floor() as usize).min(cells[a] - 1);
+            }
+            let next = id_of_cell.len() as u32;
+            *slot = *id_of_cell.entry(cell).or_insert(next);
+        }
+        (aggregate, id_of_cell.len())
     }
 
     /// Eq. 18 on the fluid particles: u* = uⁿ + Δt (ν ⟨∇²uⁿ⟩ + g). Walls have u = 0, bodies
@@ -547,9 +605,16 @@ impl<const D: usize> FluidSolver<D> {
         self.timing.stop(Stage::PressureAssembly, timer);
 
         let timer = self.timing.start();
+        if let Some(guess) = recycled_guess(&frame.history, &rhs) {
+            frame.pressure = guess;
+        }
         let report = frame
             .solver
             .solve(&frame.matrix, &rhs, &mut frame.pressure, context)?; // eq. 19
+        if frame.history.len() == HISTORY {
+            frame.history.remove(0);
+        }
+        frame.history.push((rhs, frame.pressure.clone()));
         check_finite(&frame.pressure, info.step, info.iteration, "pressure", 1)?;
         self.last_solve = report;
         self.timing.add_krylov(report.iterations);
@@ -649,6 +714,75 @@ impl<const D: usize> FluidSolver<D> {
     pub fn free_surface(&self) -> &[bool] {
         self.frame.as_ref().map_or(&[], |f| &f.free_surface)
     }
+}
+
+/// Solves kept for the first guess of later coupling iterations.
+const HISTORY: usize = 8;
+
+/// x₀ = Σ_k c_k p_k with c minimising ‖b − Σ_k c_k b_k‖ over the step's earlier solves
+/// (A p_k = b_k). Never worse than restarting from the last solution when the coupling
+/// iterates move in a low-dimensional subspace, as Aitken's do.
+fn recycled_guess(history: &[(Vec<f64>, Vec<f64>)], b: &[f64]) -> Option<Vec<f64>> {
+    let m = history.len();
+    if m < 2 {
+        return None;
+    }
+    let dot = |x: &[f64], y: &[f64]| -> f64 {
+        x.par_iter()
+            .zip(y)
+            .with_min_len(4096)
+            .map(|(a, b)| a * b)
+            .sum()
+    };
+    // Normal equations with the augmented column [G | g].
+    let mut system = vec![vec![0.0; m + 1]; m];
+    for k in 0..m {
+        for l in k..m {
+            let value = dot(&history[k].0, &history[l].0);
+            system[k][l] = value;
+            system[l][k] = value;
+        }
+        system[k][m] = dot(&history[k].0, b);
+    }
+    let scale = (0..m).map(|k| system[k][k]).fold(0.0, f64::max);
+    for (k, row) in system.iter_mut().enumerate() {
+        row[k] += 1e-12 * scale;
+    }
+    for c in 0..m {
+        let pivot = (c..m).max_by(|&x, &y| system[x][c].abs().total_cmp(&system[y][c].abs()))?;
+        system.swap(c, pivot);
+        if system[c][c].abs() <= 1e-300 {
+            return None;
+        }
+        for r in c + 1..m {
+            let f = system[r][c] / system[c][c];
+            for k in c..=m {
+                system[r][k] -= f * system[c][k];
+            }
+        }
+    }
+    let mut coefficients = vec![0.0; m];
+    for r in (0..m).rev() {
+        let tail: f64 = (r + 1..m).map(|k| system[r][k] * coefficients[k]).sum();
+        coefficients[r] = (system[r][m] - tail) / system[r][r];
+    }
+    if coefficients.iter().any(|c| !c.is_finite()) {
+        return None;
+    }
+    let n = history[0].1.len();
+    let mut guess = vec![0.0; n];
+    guess
+        .par_iter_mut()
+        .enumerate()
+        .with_min_len(4096)
+        .for_each(|(i, g)| {
+            *g = history
+                .iter()
+                .zip(&coefficients)
+                .map(|((_, p), c)| c * p[i])
+                .sum();
+        });
+    Some(guess)
 }
 
 fn check_finite(
