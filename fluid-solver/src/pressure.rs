@@ -234,7 +234,7 @@ pub struct SolveReport {
 #[derive(Debug)]
 pub enum PreparedSolver {
     /// Sparse LU of Aᵀ.
-    Lu(faer::sparse::linalg::solvers::Lu<usize, f64>),
+    Lu(Box<faer::sparse::linalg::solvers::Lu<usize, f64>>),
     /// ILU(0) (+ coarse correction) of A for BiCGSTAB.
     Bicgstab {
         preconditioner: Box<Preconditioner>,
@@ -281,7 +281,7 @@ impl PreparedSolver {
                 );
                 let transpose = SparseColMat::new(symbolic, matrix.values.clone());
                 let lu = transpose.sp_lu().map_err(|e| fail(format!("{e:?}")))?;
-                Ok(Self::Lu(lu))
+                Ok(Self::Lu(Box::new(lu)))
             }
             PressureSolverKind::Bicgstab => {
                 let ilu =
