@@ -238,7 +238,7 @@ fn solver_error(role: Role, h: &Header, e: HandlerError) -> DriverError {
 }
 
 /// Reports an error to the peers (unless it came from them) and returns it.
-fn fail(endpoint: &Endpoint, error: DriverError) -> DriverError {
+fn fail(endpoint: &mut Endpoint, error: DriverError) -> DriverError {
     if !error.from_peer() {
         endpoint.abort(error.status(), &error.to_string());
     }
@@ -289,7 +289,7 @@ pub fn drive_structure(
 ) -> Result<ParticipantStats, DriverError> {
     let mut endpoint = connect(Role::Structure, options)?;
     let result = structure_loop(&mut endpoint, handler);
-    result.map_err(|e| fail(&endpoint, e))
+    result.map_err(|e| fail(&mut endpoint, e))
 }
 
 fn structure_loop(
@@ -393,6 +393,7 @@ fn structure_loop(
                 endpoint.mark_departed(Role::Coupler);
                 endpoint.mark_departed(Role::Fluid);
                 endpoint.send(reply_header(endpoint, Command::Finish, &h), &[])?;
+                endpoint.linger(&[Role::Coupler], crate::transport::LINGER);
                 stats.compute_seconds += compute.elapsed().as_secs_f64();
                 return Ok(stats);
             }
@@ -408,7 +409,7 @@ pub fn drive_fluid(
 ) -> Result<ParticipantStats, DriverError> {
     let mut endpoint = connect(Role::Fluid, options)?;
     let result = fluid_loop(&mut endpoint, handler);
-    result.map_err(|e| fail(&endpoint, e))
+    result.map_err(|e| fail(&mut endpoint, e))
 }
 
 fn fluid_loop(
@@ -506,6 +507,7 @@ fn fluid_loop(
                 endpoint.mark_departed(Role::Coupler);
                 endpoint.mark_departed(Role::Structure);
                 endpoint.send(reply_header(endpoint, Command::Finish, &h), &[])?;
+                endpoint.linger(&[Role::Coupler], crate::transport::LINGER);
                 stats.compute_seconds += compute.elapsed().as_secs_f64();
                 return Ok(stats);
             }
@@ -518,7 +520,10 @@ fn fluid_loop(
 fn refuse(endpoint: &Endpoint, to: &Header, error: &DriverError) {
     let mut ack = reply_header(endpoint, Command::Initialize, to);
     ack.status = error.status() as u32;
-    ack.set_text(&error.to_string());
+    match error {
+        DriverError::Refused { text, .. } => ack.set_text(text),
+        other => ack.set_text(&other.to_string()),
+    }
     let _ = endpoint.send(ack, &[]);
 }
 
@@ -561,7 +566,7 @@ impl CouplerLink {
     /// particle count. On any mismatch both participants are told to abort.
     pub fn handshake(&mut self, dimension: Option<usize>) -> Result<&Geometry, DriverError> {
         let result = self.handshake_inner(dimension);
-        result.map_err(|e| fail(&self.endpoint, e))?;
+        result.map_err(|e| fail(&mut self.endpoint, e))?;
         Ok(self.geometry.as_ref().expect("set by the handshake"))
     }
 
@@ -655,7 +660,7 @@ impl CouplerLink {
         velocities: &[f64],
     ) -> Result<(Received, ExchangeTimes), DriverError> {
         let result = self.iterate_inner(info, velocities);
-        result.map_err(|e| fail(&self.endpoint, e))
+        result.map_err(|e| fail(&mut self.endpoint, e))
     }
 
     fn iterate_inner(
@@ -693,7 +698,7 @@ impl CouplerLink {
         velocities: &[f64],
     ) -> Result<ExchangeTimes, DriverError> {
         let result = self.accept_inner(info, velocities);
-        result.map_err(|e| fail(&self.endpoint, e))
+        result.map_err(|e| fail(&mut self.endpoint, e))
     }
 
     fn accept_inner(
@@ -735,11 +740,11 @@ impl CouplerLink {
             }
             Ok(())
         })();
-        result.map_err(|e| fail(&self.endpoint, e))
+        result.map_err(|e| fail(&mut self.endpoint, e))
     }
 
     /// Tells both solvers to stop because of `status` / `text`.
-    pub fn abort(&self, status: Status, text: &str) {
+    pub fn abort(&mut self, status: Status, text: &str) {
         self.endpoint.abort(status, text);
     }
 }

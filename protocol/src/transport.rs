@@ -126,6 +126,8 @@ impl From<&crate::scene::coupling::Timeouts> for Timeouts {
     }
 }
 
+/// Longest stay after a last message, waiting for its readers to leave.
+pub const LINGER: Duration = Duration::from_secs(2);
 /// Interval of the liveness checks during a wait.
 const POLL: Duration = Duration::from_millis(100);
 /// Dead nodes are looked for every this many polls.
@@ -266,7 +268,7 @@ impl Endpoint {
                 stash: VecDeque::new(),
             });
         }
-        let endpoint = Endpoint {
+        let mut endpoint = Endpoint {
             role,
             names,
             timeouts,
@@ -308,18 +310,32 @@ impl Endpoint {
 
     /// Start-up barrier: both peers have a publisher on their data service and subscribe to
     /// ours. Without it a message could be published before its reader exists and be lost.
-    fn wait_for_peers(&self) -> Result<(), TransportError> {
+    fn wait_for_peers(&mut self) -> Result<(), TransportError> {
         let start = Instant::now();
+        let mut seen = [false; 2];
         loop {
-            let missing: Vec<Role> = self
-                .peers
-                .iter()
-                .filter(|p| p.data.dynamic_config().number_of_publishers() < 1)
-                .map(|p| p.role)
-                .collect();
+            let mut missing = Vec::new();
+            for (peer, seen) in self.peers.iter().zip(seen.iter_mut()) {
+                if peer.data.dynamic_config().number_of_publishers() < 1 {
+                    missing.push(peer.role);
+                } else {
+                    *seen = true;
+                }
+            }
             let subscribers = self.own_data.dynamic_config().number_of_subscribers();
             if missing.is_empty() && subscribers >= 2 {
                 return Ok(());
+            }
+            // The peers may already have met, refused the run and left: their Abort is read
+            // here (anything else that arrived early is kept for later).
+            self.take_early_messages()?;
+            if let Some(gone) = self
+                .peers
+                .iter()
+                .zip(seen)
+                .find(|(p, seen)| *seen && missing.contains(&p.role))
+            {
+                return Err(TransportError::PeerLost { peer: gone.0.role });
             }
             if start.elapsed() > self.timeouts.startup {
                 let missing = if missing.is_empty() {
@@ -335,6 +351,55 @@ impl Endpoint {
             self.check_signal()?;
             std::thread::sleep(Duration::from_millis(5));
         }
+    }
+
+    /// Waits (at most `max`) until the processes of `peers` have left or have aborted
+    /// themselves. A message is readable only while its publisher exists, so a process that
+    /// sends a last message (an Abort, or the acknowledgement of Finish) stays until its
+    /// readers are done.
+    pub fn linger(&mut self, peers: &[Role], max: Duration) {
+        let start = Instant::now();
+        let mut polls = 0u32;
+        while start.elapsed() < max {
+            let mut present = false;
+            for peer in self.peers.iter_mut().filter(|p| peers.contains(&p.role)) {
+                while let Ok(Some(sample)) = peer.subscriber.receive() {
+                    if sample.user_header().command() == Some(Command::Abort) {
+                        peer.departed = true;
+                    }
+                }
+                present |= !peer.departed && peer.data.dynamic_config().number_of_publishers() > 0;
+            }
+            if !present {
+                return;
+            }
+            polls += 1;
+            if polls % 10 == 0 {
+                let _ = self.node.try_cleanup_dead_nodes();
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Reads what has already arrived: an Abort becomes an error, other messages are kept.
+    fn take_early_messages(&mut self) -> Result<(), TransportError> {
+        for peer in &mut self.peers {
+            while let Ok(Some(sample)) = peer.subscriber.receive() {
+                let header = *sample.user_header();
+                if header.command() == Some(Command::Abort) {
+                    peer.departed = true;
+                    return Err(TransportError::Aborted {
+                        by: peer.role,
+                        status: header.status(),
+                        text: header.text(),
+                    });
+                }
+                if peer.stash.len() < STASH_LIMIT {
+                    peer.stash.push_back(sample);
+                }
+            }
+        }
+        Ok(())
     }
 
     fn check_signal(&self) -> Result<(), TransportError> {
@@ -397,11 +462,14 @@ impl Endpoint {
     }
 
     /// Sends an Abort with `status` and `text` to both peers (best effort).
-    pub fn abort(&self, status: Status, text: &str) {
+    /// Sends an Abort and stays until both peers have left (at most [`LINGER`]).
+    pub fn abort(&mut self, status: Status, text: &str) {
         let mut header = self.header(Command::Abort);
         header.status = status as u32;
         header.set_text(text);
         let _ = self.send(header, &[]);
+        let peers = self.role.peers();
+        self.linger(&peers, LINGER);
     }
 
     /// Marks a peer as departed after its Finish, so that its exit is not reported as a loss.

@@ -9,7 +9,7 @@ use iceoryx2::prelude::*;
 pub const PROTOCOL_VERSION: u32 = 1;
 
 /// Capacity of the UTF-8 text field of [`Header`] (NUL-padded).
-pub const MESSAGE_BYTES: usize = 128;
+pub const MESSAGE_BYTES: usize = 256;
 
 /// The three processes of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -123,7 +123,7 @@ impl Status {
     }
 }
 
-/// The user header of every message. `#[repr(C)]`, 200 bytes, no implicit padding.
+/// The user header of every message. `#[repr(C)]`, 328 bytes, no implicit padding.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
 #[type_name("FsiHeader")]

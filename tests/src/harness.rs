@@ -194,6 +194,7 @@ pub fn column(rows: &[HashMap<String, String>], name: &str) -> Vec<f64> {
 pub fn nodes_of_run(run_id: &str) -> Vec<String> {
     use iceoryx2::node::NodeView;
     use iceoryx2::prelude::*;
+    set_log_level(LogLevel::Error);
     let mut found = Vec::new();
     let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
         let name = match &state {

@@ -1,0 +1,238 @@
+//! Failure handling over the real transport: refused handshakes, non-finite values, a killed
+//! or interrupted participant, concurrent runs. A killed process must be reported by the other
+//! two within 3 s, naming it, and leave no iceoryx2 node or shared-memory file behind.
+//!
+//! The tests of this file compare the shared-memory directories before and after a run, so
+//! they run one at a time (cargo runs test binaries one after another).
+
+use fsi_tests::harness::{ModelRun, column, nodes_of_run, shm_entries, wait_all};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Waits until the run's nodes are gone (cleanup after a kill is done by the survivors).
+fn assert_no_stale_resources(run_id: &str, before: &[String]) {
+    let deadline = Instant::now() + Duration::from_secs(3);
+    loop {
+        let nodes = nodes_of_run(run_id);
+        let after = shm_entries();
+        let new: Vec<_> = after
+            .iter()
+            .filter(|e| !before.contains(e))
+            .cloned()
+            .collect();
+        if nodes.is_empty() && new.is_empty() {
+            return;
+        }
+        if Instant::now() > deadline {
+            panic!("stale iceoryx2 resources of run {run_id}: nodes {nodes:?}, files {new:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn a_mismatched_protocol_version_is_refused_at_the_handshake() {
+    let _guard = serial();
+    let before = shm_entries();
+    let run = ModelRun::new(&[])
+        .structure(&["--protocol-version", "99"])
+        .run("version");
+    for o in [&run.coupler, &run.fluid, &run.structure] {
+        assert!(!o.success(), "{} should fail\n{}", o.name, run.logs());
+    }
+    assert!(
+        run.coupler
+            .log
+            .contains("structure speaks protocol version 99, this process version 1"),
+        "{}",
+        run.logs()
+    );
+    assert!(
+        run.fluid.log.contains("protocol version 99"),
+        "{}",
+        run.fluid.log
+    );
+    assert!(run.coupler.exited_after < 5.0);
+    assert_no_stale_resources(&run.run_id, &before);
+}
+
+#[test]
+fn a_mismatched_particle_count_is_refused_at_the_handshake() {
+    let _guard = serial();
+    let run = ModelRun::new(&[])
+        .fluid(&["--expect-count", "10"])
+        .structure(&["--count", "50"])
+        .run("count");
+    for o in [&run.coupler, &run.fluid, &run.structure] {
+        assert!(!o.success(), "{} should fail\n{}", o.name, run.logs());
+    }
+    assert!(
+        run.coupler
+            .log
+            .contains("expected 10 fictitious particles, the structure declares 50"),
+        "{}",
+        run.coupler.log
+    );
+    assert!(
+        run.structure
+            .log
+            .contains("expected 10 fictitious particles"),
+        "{}",
+        run.structure.log
+    );
+}
+
+#[test]
+fn a_non_finite_velocity_stops_the_run_naming_step_and_iteration() {
+    let _guard = serial();
+    let run = ModelRun::new(&[])
+        .structure(&["--poison-step", "3"])
+        .run("nan");
+    for o in [&run.coupler, &run.fluid, &run.structure] {
+        assert!(!o.success(), "{} should fail\n{}", o.name, run.logs());
+    }
+    assert!(
+        run.coupler
+            .log
+            .contains("non-finite velocities from the structure solver at step 3, iteration 0"),
+        "{}",
+        run.coupler.log
+    );
+    // The two steps before are kept.
+    assert_eq!(run.steps().len(), 2);
+}
+
+/// Starts a long run, kills `victim` after 1 s with `signal`, and checks the other two.
+fn kill_one(victim: &str, signal: &str) {
+    let _guard = serial();
+    let before = shm_entries();
+    let (run_id, out, mut processes) =
+        ModelRun::new(&["time.end=1000.0"]).start(&format!("kill-{victim}"));
+    std::thread::sleep(Duration::from_millis(1000));
+    let index = processes
+        .iter()
+        .position(|p| p.name == victim)
+        .expect("victim");
+    let pid = processes[index].child.id().to_string();
+    let killed_at = Instant::now();
+    let status = std::process::Command::new("kill")
+        .args([signal, &pid])
+        .status()
+        .expect("kill");
+    assert!(status.success());
+    let outcomes = wait_all(&mut processes, Duration::from_secs(10));
+    let waited = killed_at.elapsed().as_secs_f64();
+    let logs: String = outcomes
+        .iter()
+        .map(|o| format!("--- {} ({:?})\n{}\n", o.name, o.status, o.log))
+        .collect();
+    for o in outcomes.iter().filter(|o| o.name != victim) {
+        assert!(
+            o.status.is_some(),
+            "{} still ran after 10 s\n{logs}",
+            o.name
+        );
+        assert!(
+            !o.success(),
+            "{} exited 0 after losing {victim}\n{logs}",
+            o.name
+        );
+        assert!(
+            o.exited_after < 3.0 + (waited - 10.0).max(0.0),
+            "{} took {} s\n{logs}",
+            o.name,
+            o.exited_after
+        );
+        assert!(
+            o.log.contains(&format!("`{victim}`")),
+            "{} does not name {victim}\n{logs}",
+            o.name
+        );
+    }
+    // What was computed before the kill is on disk.
+    let rows = fsi_tests::harness::read_csv(&out.join("coupling.csv"));
+    assert!(rows.len() > 10, "{} steps logged\n{logs}", rows.len());
+    assert!(column(&rows, "iterations").iter().all(|&n| n == 3.0));
+    if victim != "coupler" {
+        let summary = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+        assert!(summary.contains("\"status\": \"failed\""), "{summary}");
+    }
+    assert_no_stale_resources(&run_id, &before);
+}
+
+#[test]
+fn killing_the_fluid_stops_the_others_within_3_s() {
+    kill_one("fluid", "-KILL");
+}
+
+#[test]
+fn killing_the_structure_stops_the_others_within_3_s() {
+    kill_one("structure", "-KILL");
+}
+
+#[test]
+fn killing_the_coupler_stops_the_others_within_3_s() {
+    kill_one("coupler", "-KILL");
+}
+
+#[test]
+fn terminating_the_coupler_stops_the_run_cleanly() {
+    let _guard = serial();
+    let before = shm_entries();
+    let (run_id, out, mut processes) = ModelRun::new(&["time.end=1000.0"]).start("term");
+    std::thread::sleep(Duration::from_millis(800));
+    let pid = processes[0].child.id().to_string();
+    std::process::Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .expect("kill");
+    let outcomes = wait_all(&mut processes, Duration::from_secs(10));
+    for o in &outcomes {
+        assert!(
+            o.status.is_some() && !o.success(),
+            "{}: {:?}\n{}",
+            o.name,
+            o.status,
+            o.log
+        );
+        assert!(o.exited_after < 3.0, "{} took {} s", o.name, o.exited_after);
+    }
+    assert!(
+        outcomes[1].log.contains("interrupted"),
+        "{}",
+        outcomes[1].log
+    );
+    let summary = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    assert!(summary.contains("interrupted by a signal"), "{summary}");
+    assert_no_stale_resources(&run_id, &before);
+}
+
+#[test]
+fn two_runs_at_the_same_time_do_not_interfere() {
+    let _guard = serial();
+    let slow = ModelRun::new(&["time.end=2.0"]);
+    let other = ModelRun::new(&[
+        "time.end=2.0",
+        "coupling.accelerator.kind=\"constant\"",
+        "coupling.accelerator.omega=0.12",
+    ]);
+    let (_, out_a, mut a) = slow.start("concurrent-a");
+    let (_, out_b, mut b) = other.start("concurrent-b");
+    let outcomes_a = wait_all(&mut a, Duration::from_secs(60));
+    let outcomes_b = wait_all(&mut b, Duration::from_secs(60));
+    for o in outcomes_a.iter().chain(&outcomes_b) {
+        assert!(o.success(), "{} failed: {}", o.name, o.log);
+    }
+    let rows_a = fsi_tests::harness::read_csv(&out_a.join("coupling.csv"));
+    let rows_b = fsi_tests::harness::read_csv(&out_b.join("coupling.csv"));
+    assert_eq!(rows_a.len(), 2000);
+    assert_eq!(rows_b.len(), 2000);
+    assert!(column(&rows_a, "iterations").iter().all(|&n| n == 3.0));
+    assert!(column(&rows_b, "iterations").iter().all(|&n| n == 7.0));
+}
