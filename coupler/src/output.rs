@@ -134,8 +134,11 @@ pub struct Summary {
     pub omega_clamped: u64,
     pub simulated_seconds: f64,
     pub wall_seconds: f64,
-    /// Mean coupler-side wall time of one coupling iteration (µs), exchange included.
+    /// Mean coupler-side wall time of one Iterate exchange (µs): u out, ũ back, both solvers
+    /// included.
     pub microseconds_per_iteration: f64,
+    /// The same less the compute time the two solvers report: transfer, wake-ups, waiting.
+    pub ipc_microseconds_per_iteration: f64,
     pub seconds: Seconds,
 }
 

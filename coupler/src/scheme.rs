@@ -91,8 +91,11 @@ struct Loop {
     next: Vec<f64>,
     residual: Vec<f64>,
     tilde: Vec<f64>,
-    /// Coupler-side wall time of all exchanges (s).
+    /// Coupler-side wall time of all exchanges (s), and of the Iterate exchanges alone.
     exchange_wall: f64,
+    iterate_wall: f64,
+    /// Solver compute time inside the Iterate exchanges (s).
+    iterate_compute: f64,
     coupler_seconds: f64,
 }
 
@@ -135,6 +138,8 @@ impl Loop {
             row.fluid_seconds += times.fluid;
             row.structure_seconds += times.structure;
             self.exchange_wall += times.wall;
+            self.iterate_wall += times.wall;
+            self.iterate_compute += times.fluid + times.structure;
 
             let coupler_start = Instant::now();
             if let Some(limit) = self.coupling.velocity_limit {
@@ -272,6 +277,8 @@ pub fn run(
         residual: vec![0.0; len],
         tilde: vec![0.0; len],
         exchange_wall: 0.0,
+        iterate_wall: 0.0,
+        iterate_compute: 0.0,
         coupler_seconds: 0.0,
     };
 
@@ -317,8 +324,10 @@ pub fn run(
     summary.seconds.ipc_wait =
         (state.exchange_wall - summary.seconds.fluid - summary.seconds.structure).max(0.0);
     if summary.iterations_total > 0 {
-        summary.microseconds_per_iteration =
-            1e6 * state.exchange_wall / summary.iterations_total as f64;
+        let n = summary.iterations_total as f64;
+        summary.microseconds_per_iteration = 1e6 * state.iterate_wall / n;
+        summary.ipc_microseconds_per_iteration =
+            1e6 * (state.iterate_wall - state.iterate_compute).max(0.0) / n;
     }
     result
 }
