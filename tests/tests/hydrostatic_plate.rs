@@ -1,0 +1,242 @@
+//! The paper's benchmark (scenes/hydrostatic-plate.toml, physics notes §3) with the real
+//! fluid-solver, structure-solver and coupler, at a resolution that fits CI:
+//! d = 25 mm with the paper's Δt/d (Δt = 1.25e-3 s), 0.2 s simulated (160 steps, 16 wet
+//! periods of ≈ 12.5 ms; ≈ 15 s of wall time on one core). 40 × 80 water particles, two
+//! particle layers through the 50 mm plate, and side walls four layers thick as at d = 10 mm
+//! (the Wendland C2 support 2h = 2.6 d needs three).
+//!
+//! Iterative coupling (Aitken, ε = 1e-3) must converge in every step, keep the oscillation
+//! about the mean from growing and settle on the structure solver's own static answer; CSS
+//! must blow up, and the coupler must report the step and exit non-zero (paper, Fig. 4).
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use fsi_tests::harness::{
+    Outcome, bin, column, output_dir, read_csv, repo_root, spawn, unique_run_id, wait_all,
+};
+
+/// d = 25 mm: 0.05 m plate = 2 layers; Δt/d = 0.05 s/m as in the paper's three resolutions;
+/// walls widened to 0.1 m = 4 layers (the scene's 0.04 m would be one layer, off the wall face).
+const COARSE: &[&str] = &[
+    "scene.spacing=0.025",
+    "time.step=1.25e-3",
+    "time.end=0.2",
+    "fluid.walls.0.min=[-0.1, -0.05]",
+    "fluid.walls.1.max=[1.1, 2.2]",
+];
+const STEPS: usize = 160;
+const END: f64 = 0.2;
+/// The stability window: first / last 0.1 s, here the two halves of the 0.2 s run.
+const WINDOW: f64 = 0.1;
+/// Watchdog: 10 × the run's wall time on a busy 2-core machine.
+const TIMEOUT: Duration = Duration::from_secs(300);
+
+struct Run {
+    out: PathBuf,
+    coupler: Outcome,
+    fluid: Outcome,
+    structure: Outcome,
+}
+
+impl Run {
+    fn logs(&self) -> String {
+        [&self.coupler, &self.fluid, &self.structure]
+            .iter()
+            .map(|o| format!("--- {} ({:?})\n{}", o.name, o.status, o.log))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+}
+
+/// Runs the three real binaries on the benchmark scene with the coarse overrides and `extra`.
+fn run(tag: &str, extra: &[&str]) -> Run {
+    let run_id = unique_run_id(tag);
+    let out = output_dir(&run_id);
+    let scene = repo_root().join("scenes/hydrostatic-plate.toml");
+    let mut args = vec![
+        "--scene".to_string(),
+        scene.display().to_string(),
+        "--run-id".into(),
+        run_id,
+        "--out".into(),
+        out.display().to_string(),
+    ];
+    for s in COARSE.iter().chain(extra) {
+        args.push("--set".into());
+        args.push(s.to_string());
+    }
+    let mut processes = vec![
+        spawn("coupler", &bin("coupler"), &args, &out),
+        spawn("fluid", &bin("fluid-solver"), &args, &out),
+        spawn("structure", &bin("structure-solver"), &args, &out),
+    ];
+    let mut outcomes = wait_all(&mut processes, TIMEOUT).into_iter();
+    Run {
+        out,
+        coupler: outcomes.next().expect("coupler"),
+        fluid: outcomes.next().expect("fluid"),
+        structure: outcomes.next().expect("structure"),
+    }
+}
+
+/// The number after `"key":` in a flat JSON file.
+fn json_number(path: &Path, key: &str) -> f64 {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let pattern = format!("\"{key}\":");
+    let start = text
+        .find(&pattern)
+        .unwrap_or_else(|| panic!("no {key} in {}", path.display()))
+        + pattern.len();
+    let value: String = text[start..]
+        .trim_start()
+        .chars()
+        .take_while(|c| c.is_ascii_digit() || "+-.eE".contains(*c))
+        .collect();
+    value
+        .parse()
+        .unwrap_or_else(|_| panic!("{key} = `{value}` in {} is not a number", path.display()))
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> f64 {
+    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    assert!(n > 0, "mean of no values");
+    sum / n as f64
+}
+
+/// max |δ − mean| over the samples with `keep(t)`.
+fn amplitude(time: &[f64], deflection: &[f64], mean: f64, keep: impl Fn(f64) -> bool) -> f64 {
+    time.iter()
+        .zip(deflection)
+        .filter(|(t, _)| keep(**t))
+        .map(|(_, d)| (d - mean).abs())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn iterative_coupling_converges_every_step_and_settles_on_the_static_deflection() {
+    let run = run("plate-implicit", &[]);
+    assert!(
+        run.coupler.success() && run.fluid.success() && run.structure.success(),
+        "{}",
+        run.logs()
+    );
+
+    // Per-step convergence, from the coupler's own record.
+    let steps = read_csv(&run.out.join("coupling.csv"));
+    assert_eq!(steps.len(), STEPS, "{}", run.logs());
+    let converged = column(&steps, "converged");
+    let iterations = column(&steps, "iterations");
+    let unconverged: Vec<usize> = (0..steps.len()).filter(|&i| converged[i] != 1.0).collect();
+    assert!(
+        unconverged.is_empty(),
+        "steps not converged: {unconverged:?}"
+    );
+    // Aitken needs a handful of iterations (≈ 8 here, ≈ 6 at d = 10 mm); hitting the cap of
+    // 100 would already have failed the run.
+    assert!(mean(iterations.iter().copied()) < 20.0, "{iterations:?}");
+
+    let probes = read_csv(&run.out.join("probes.csv"));
+    let time = column(&probes, "time");
+    let deflection = column(&probes, "midspan_deflection");
+    assert_eq!(time.len(), STEPS);
+    assert!(deflection.iter().all(|d| d.is_finite()));
+    let static_answer = json_number(
+        &run.out.join("structure-summary.json"),
+        "static_midspan_deflection",
+    );
+    // The structure solver's Timoshenko answer under ρ_f g H + self weight: −7.041e-5 m.
+    assert!(
+        (-7.2e-5..-6.9e-5).contains(&static_answer),
+        "static_midspan_deflection = {static_answer}"
+    );
+
+    let last_half = mean(
+        time.iter()
+            .zip(&deflection)
+            .filter(|(t, _)| **t > END / 2.0)
+            .map(|(_, d)| *d),
+    );
+
+    // Bounded amplitude (the criterion, 5 % slack): the sudden load starts a swing of
+    // ≈ δ about the mean; it must not grow. The first window must really hold that swing
+    // (≥ half the static deflection), else the check would pass on a run that never moved.
+    let first = amplitude(&time, &deflection, last_half, |t| t <= WINDOW);
+    let last = amplitude(&time, &deflection, last_half, |t| t > END - WINDOW);
+    assert!(
+        first > 0.5 * static_answer.abs(),
+        "no initial swing: max |δ − mean| = {first:.3e} m in the first {WINDOW} s"
+    );
+    assert!(
+        last <= 1.05 * first,
+        "oscillation grows: {last:.3e} m in the last {WINDOW} s vs {first:.3e} m in the first"
+    );
+
+    // Mean deflection vs the structure solver's static answer, which isolates the fluid's
+    // load transfer (physics notes §3). Measured −0.6 % at this resolution. 3 % is five times
+    // that, room for pressure-solver tolerance changes, and half the plate's self weight
+    // (6.3 % of the load), so a coupled load that misses the self weight, the hydrostatic head of two or more
+    // particle layers (1.25 % of H each), or applying the fluid force as a surface instead of
+    // a volume force fails. It is tighter than the 5 % at d = 10 mm on purpose: the
+    // coarse run's oscillation is damped out by the end, so its mean is sharp.
+    let error = last_half / static_answer - 1.0;
+    assert!(
+        error.abs() < 0.03,
+        "mean deflection over the last half {last_half:.4e} m is {:+.2} % off the static {static_answer:.4e} m",
+        100.0 * error
+    );
+}
+
+#[test]
+fn css_diverges_and_the_coupler_reports_the_step() {
+    let run = run("plate-css", &["coupling.scheme=\"explicit\""]);
+    // No hang (the watchdog would give `None`), no panic, non-zero exit.
+    assert!(
+        run.coupler.status.is_some(),
+        "coupler still running after {TIMEOUT:?}\n{}",
+        run.logs()
+    );
+    assert!(!run.coupler.success(), "CSS run succeeded\n{}", run.logs());
+    assert!(!run.coupler.log.contains("panicked"), "{}", run.logs());
+    for participant in [&run.fluid, &run.structure] {
+        assert!(
+            participant.status.is_some(),
+            "{} hangs after the divergence\n{}",
+            participant.name,
+            run.logs()
+        );
+    }
+    let at = run
+        .coupler
+        .log
+        .find("diverged at step ")
+        .unwrap_or_else(|| panic!("no `diverged at step` in the coupler's log\n{}", run.logs()));
+    let step: usize = run.coupler.log[at + "diverged at step ".len()..]
+        .chars()
+        .take_while(char::is_ascii_digit)
+        .collect::<String>()
+        .parse()
+        .expect("a step number");
+    assert!(
+        (2..STEPS).contains(&step),
+        "diverged at step {step}: expected after a growth phase, within the run"
+    );
+
+    // The growth itself (paper, Fig. 4): the interface-velocity residual rises from step to
+    // step, and before the stop the plate has swung past twice the static deflection, the
+    // bound of an undamped sudden-load response.
+    let steps = read_csv(&run.out.join("coupling.csv"));
+    let residual = column(&steps, "residual_first");
+    assert!(residual.len() >= 2, "{}", run.logs());
+    assert!(
+        residual.windows(2).all(|w| w[1] > w[0]),
+        "residual not growing: {residual:?}"
+    );
+    let probes = read_csv(&run.out.join("probes.csv"));
+    let peak = column(&probes, "midspan_deflection")
+        .into_iter()
+        .map(f64::abs)
+        .fold(0.0, f64::max);
+    assert!(peak > 2.0 * 7.04e-5, "peak |δ| = {peak:.3e} m");
+}
