@@ -1,0 +1,327 @@
+//! "Bring your own solver": the structure participant replaced by an external code that knows
+//! only PROTOCOL.md — `examples/python-beam/beam_participant.py`, an Euler–Bernoulli plate
+//! strip (cubic Hermite elements) in Python with the PyPI packages iceoryx2 and numpy.
+//!
+//! The real coupler and fluid-solver run the paper's hydrostatic plate at a coarse resolution
+//! (d = 25 mm, Δt = 1.25 ms, Δt/d as in the paper; 3 200 water particles, 80 plate particles),
+//! once with the Python beam and once with the Rust Timoshenko beam (`structure-solver`).
+//!
+//! **The model difference.** Under the same load the two beams differ in flexibility only:
+//! the Euler–Bernoulli beam has no shear deformation and its cubic Hermite elements are
+//! nodally exact, δ = qL⁴/(384 D) = 6.8604e-5 m under the hydrostatic load plus self weight;
+//! 20 linear Timoshenko elements with reduced integration give 7.0413e-5 m (shear flexibility
+//! qL²/(8κGA) adds +3.6 %, the linear element's discretisation −4/N² of the bending part
+//! takes about −1 % off; physics notes §3). Both are linear, so the ratio of their mean
+//! deflections under the same water column is the ratio of the static answers,
+//! 6.8604 / 7.0413 = 0.9743 (the Python beam deflects 2.57 % less). The test requires the
+//! measured ratio of the last-half mean deflections to match it within 1 %: the two coupled
+//! runs are different dynamical systems (wet periods differ by the shear flexibility and the
+//! rotary inertia, so a finite averaging window catches the oscillation differently), and the
+//! load the coarse fluid transfers carries noise of that order.
+//!
+//! The Python environment is made by `scripts/python-env` (a pinned venv, created on first
+//! use); if it cannot be made the tests fail and say why.
+
+use fsi_tests::harness::{
+    Outcome, Process, bin, column, nodes_of_run, output_dir, read_csv, repo_root, shm_entries,
+    spawn, unique_run_id, wait_all,
+};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// The tests compare the shared-memory directories before and after a run: one at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Coarse hydrostatic plate: d = 25 mm (plate h = 50 mm = 2 particle layers), Δt = 1.25 ms.
+/// The side walls get 3 layers (75 mm ≥ the kernel support 2 × 1.3 d = 65 mm) on the water's
+/// lattice: the scene's 40 mm walls are not a multiple of 25 mm.
+const COARSE: &[&str] = &[
+    "scene.spacing=0.025",
+    "time.step=1.25e-3",
+    "fluid.walls.0.min=[-0.075, -0.05]",
+    "fluid.walls.1.max=[1.075, 2.2]",
+    "output.fields_every=0",
+];
+/// Simulated time of the comparison runs (240 steps; the wet plate period is ≈ 6–12 ms).
+const END: f64 = 0.3;
+
+/// Static mid-span deflections (m, magnitudes) of the two models under the scene's analytic
+/// load plus self weight; the summaries of both runs must report them.
+const STATIC_EULER_BERNOULLI: f64 = 6.8604e-5;
+const STATIC_TIMOSHENKO_20: f64 = 7.0413e-5;
+/// Allowed deviation of the measured mean-deflection ratio from the static ratio.
+const RATIO_TOLERANCE: f64 = 0.01;
+
+fn scene() -> PathBuf {
+    repo_root().join("scenes/hydrostatic-plate.toml")
+}
+
+fn participant() -> PathBuf {
+    repo_root().join("examples/python-beam/beam_participant.py")
+}
+
+/// The project venv's interpreter, made by `scripts/python-env` if needed.
+fn python() -> PathBuf {
+    let script = repo_root().join("scripts/python-env");
+    let output = std::process::Command::new(&script)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", script.display()));
+    assert!(
+        output.status.success(),
+        "{} could not create the Python environment (it needs python3 ≥ 3.11 with venv and \
+         access to PyPI for numpy and iceoryx2==0.10.0):\n{}",
+        script.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let path = PathBuf::from(String::from_utf8_lossy(&output.stdout).trim());
+    assert!(
+        path.exists(),
+        "{} printed `{}`, which does not exist",
+        script.display(),
+        path.display()
+    );
+    path
+}
+
+enum Structure {
+    Rust,
+    Python(PathBuf),
+}
+
+/// Starts coupler, fluid-solver and the structure participant; returns them in that order.
+fn start(tag: &str, structure: &Structure, sets: &[String]) -> (String, PathBuf, Vec<Process>) {
+    let run_id = unique_run_id(tag);
+    let out = output_dir(&run_id);
+    let mut args = vec![
+        "--scene".to_string(),
+        scene().display().to_string(),
+        "--run-id".into(),
+        run_id.clone(),
+        "--out".into(),
+        out.display().to_string(),
+    ];
+    for s in sets {
+        args.push("--set".into());
+        args.push(s.clone());
+    }
+    let structure = match structure {
+        Structure::Rust => spawn("structure", &bin("structure-solver"), &args, &out),
+        Structure::Python(python) => {
+            let mut with_script = vec![participant().display().to_string()];
+            with_script.extend(args.iter().cloned());
+            spawn("structure", python, &with_script, &out)
+        }
+    };
+    let processes = vec![
+        spawn("coupler", &bin("coupler"), &args, &out),
+        spawn("fluid", &bin("fluid-solver"), &args, &out),
+        structure,
+    ];
+    (run_id, out, processes)
+}
+
+fn coarse(end: f64) -> Vec<String> {
+    let mut sets: Vec<String> = COARSE.iter().map(|s| s.to_string()).collect();
+    sets.push(format!("time.end={end}"));
+    sets
+}
+
+fn logs(outcomes: &[Outcome]) -> String {
+    outcomes
+        .iter()
+        .map(|o| format!("--- {} ({:?})\n{}\n", o.name, o.status, o.log))
+        .collect()
+}
+
+/// Runs to the end; checks that all three succeeded and every step converged. Returns the
+/// last-half mean mid-span deflection, the mean iterations per step and the static answer of
+/// the structure's summary.
+fn converged_run(tag: &str, structure: &Structure) -> (f64, f64, f64) {
+    let (_, out, mut processes) = start(tag, structure, &coarse(END));
+    let outcomes = wait_all(&mut processes, Duration::from_secs(240));
+    for o in &outcomes {
+        assert!(o.success(), "{} failed\n{}", o.name, logs(&outcomes));
+    }
+    let steps = read_csv(&out.join("coupling.csv"));
+    let expected_steps = (END / 1.25e-3).round() as usize;
+    assert_eq!(steps.len(), expected_steps, "{}", logs(&outcomes));
+    let converged = column(&steps, "converged");
+    assert!(
+        converged.iter().all(|&c| c == 1.0),
+        "{tag}: steps {:?} did not converge",
+        converged
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| **c != 1.0)
+            .map(|(i, _)| i + 1)
+            .collect::<Vec<_>>()
+    );
+    let iterations = column(&steps, "iterations");
+    let per_step = iterations.iter().sum::<f64>() / iterations.len() as f64;
+    (
+        last_half_mean(&out),
+        per_step,
+        static_answer(&out.join("structure-summary.json")),
+    )
+}
+
+fn last_half_mean(out: &Path) -> f64 {
+    let probes = read_csv(&out.join("probes.csv"));
+    let time = column(&probes, "time");
+    let deflection = column(&probes, "midspan_deflection");
+    let end = *time.last().expect("probe rows");
+    let half: Vec<f64> = time
+        .iter()
+        .zip(&deflection)
+        .filter(|(t, _)| **t > 0.5 * end)
+        .map(|(_, w)| *w)
+        .collect();
+    half.iter().sum::<f64>() / half.len() as f64
+}
+
+fn static_answer(summary: &Path) -> f64 {
+    let text = std::fs::read_to_string(summary)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", summary.display()));
+    // `"static_midspan_deflection": <number>` (no JSON crate in this package's dependencies).
+    let key = "\"static_midspan_deflection\":";
+    let start = text
+        .find(key)
+        .unwrap_or_else(|| panic!("no static_midspan_deflection in {text}"))
+        + key.len();
+    let value: String = text[start..]
+        .trim_start()
+        .chars()
+        .take_while(|c| c.is_ascii_digit() || "+-.eE".contains(*c))
+        .collect();
+    value
+        .parse()
+        .unwrap_or_else(|_| panic!("static_midspan_deflection `{value}` in {text}"))
+}
+
+#[test]
+fn the_python_beam_replaces_the_rust_beam_on_the_hydrostatic_plate() {
+    let python = python();
+    let _guard = serial();
+    let (py_mean, py_iterations, py_static) =
+        converged_run("ext-python", &Structure::Python(python));
+    let (rs_mean, rs_iterations, rs_static) = converged_run("ext-rust", &Structure::Rust);
+
+    // The stated model difference: the static answers of the two structure codes.
+    assert!(
+        (py_static.abs() / STATIC_EULER_BERNOULLI - 1.0).abs() < 1e-3,
+        "Euler–Bernoulli static answer {py_static}"
+    );
+    assert!(
+        (rs_static.abs() / STATIC_TIMOSHENKO_20 - 1.0).abs() < 1e-3,
+        "Timoshenko static answer {rs_static}"
+    );
+    let model_ratio = py_static / rs_static;
+    let measured_ratio = py_mean / rs_mean;
+    println!(
+        "mean mid-span deflection over the last half: Python (Euler–Bernoulli) {py_mean:.5e} m, \
+         Rust (Timoshenko) {rs_mean:.5e} m; difference {:+.3} % vs the models' static \
+         difference {:+.3} %; iterations per step {py_iterations:.2} (Python) vs \
+         {rs_iterations:.2} (Rust)",
+        100.0 * (measured_ratio - 1.0),
+        100.0 * (model_ratio - 1.0)
+    );
+    assert!(
+        py_mean < 0.0 && rs_mean < 0.0,
+        "both plates must sag: {py_mean}, {rs_mean}"
+    );
+    assert!(
+        (measured_ratio / model_ratio - 1.0).abs() < RATIO_TOLERANCE,
+        "Python/Rust mean deflection ratio {measured_ratio:.5} differs from the static model \
+         ratio {model_ratio:.5} by more than {} %",
+        100.0 * RATIO_TOLERANCE
+    );
+}
+
+#[test]
+fn killing_the_python_beam_stops_the_rust_processes_within_3_s() {
+    let python = python();
+    let _guard = serial();
+    let before = shm_entries();
+    let (run_id, out, mut processes) =
+        start("ext-kill", &Structure::Python(python), &coarse(1000.0));
+    // Wait until the run is well under way (a few accepted steps), then kill -9 the Python beam.
+    let coupling = out.join("coupling.csv");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let rows = std::fs::read_to_string(&coupling)
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
+        if rows > 10 {
+            break;
+        }
+        if Instant::now() > deadline
+            || processes
+                .iter_mut()
+                .any(|p| matches!(p.child.try_wait(), Ok(Some(_))))
+        {
+            let outcomes = wait_all(&mut processes, Duration::from_secs(5));
+            panic!("the run did not get going\n{}", logs(&outcomes));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let victim = processes
+        .iter()
+        .position(|p| p.name == "structure")
+        .expect("structure");
+    let pid = processes[victim].child.id().to_string();
+    let killed_at = Instant::now();
+    let status = std::process::Command::new("kill")
+        .args(["-KILL", &pid])
+        .status()
+        .expect("kill");
+    assert!(status.success());
+    let outcomes = wait_all(&mut processes, Duration::from_secs(10));
+    let waited = killed_at.elapsed().as_secs_f64();
+    let all = logs(&outcomes);
+    for o in outcomes.iter().filter(|o| o.name != "structure") {
+        assert!(o.status.is_some(), "{} still ran after 10 s\n{all}", o.name);
+        assert!(
+            !o.success(),
+            "{} exited 0 after losing the structure\n{all}",
+            o.name
+        );
+        // exited_after counts from the start of wait_all, right after the kill.
+        assert!(
+            o.exited_after < 3.0 && o.exited_after <= waited,
+            "{} took {:.2} s\n{all}",
+            o.name,
+            o.exited_after
+        );
+        assert!(
+            o.log.contains("`structure`"),
+            "{} does not name the structure\n{all}",
+            o.name
+        );
+        println!("{} exited {:.2} s after the kill", o.name, o.exited_after);
+    }
+    let summary = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    assert!(summary.contains("\"status\": \"failed\""), "{summary}");
+    // No iceoryx2 node of the run and no new shared-memory file is left (the survivors clean
+    // up the dead node of the killed process).
+    let deadline = Instant::now() + Duration::from_secs(3);
+    loop {
+        let nodes = nodes_of_run(&run_id);
+        let new: Vec<_> = shm_entries()
+            .into_iter()
+            .filter(|e| !before.contains(e))
+            .collect();
+        if nodes.is_empty() && new.is_empty() {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "stale iceoryx2 resources of run {run_id}: nodes {nodes:?}, files {new:?}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
