@@ -345,7 +345,10 @@ class Endpoint:
             # A lost peer is reported after one more pass, so that its last messages are read.
             if lost is not None:
                 raise lost
-            self.listener.timed_wait(iox2.Duration.from_secs_f64(POLL))
+            try:
+                self.listener.timed_wait(iox2.Duration.from_secs_f64(POLL))
+            except iox2.ListenerWaitError:
+                pass  # InterruptSignal: a signal arrived during the wait; the flag says which
             self.check_signal()
             polls += 1
             if polls % CLEANUP_EVERY == 0:
