@@ -38,13 +38,13 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 }
 
 /// Coarse hydrostatic plate: d = 25 mm (plate h = 50 mm = 2 particle layers), Δt = 1.25 ms.
-/// The side walls get 3 layers (75 mm ≥ the kernel support 2 × 1.3 d = 65 mm) on the water's
-/// lattice: the scene's 40 mm walls are not a multiple of 25 mm.
+/// The side walls are widened to 0.1 m = 4 layers on the water's lattice, as in
+/// `hydrostatic_plate.rs` (the scene's 40 mm would be one layer, off the wall face).
 const COARSE: &[&str] = &[
     "scene.spacing=0.025",
     "time.step=1.25e-3",
-    "fluid.walls.0.min=[-0.075, -0.05]",
-    "fluid.walls.1.max=[1.075, 2.2]",
+    "fluid.walls.0.min=[-0.1, -0.05]",
+    "fluid.walls.1.max=[1.1, 2.2]",
     "output.fields_every=0",
 ];
 /// Simulated time of the comparison runs (240 steps; the wet plate period is ≈ 6–12 ms).
