@@ -51,7 +51,7 @@ STATUS_NAME = {
     4: "NonFinite", 5: "NotConverged", 6: "Diverged", 7: "PeerLost", 8: "SolverError",
     9: "ProtocolError", 10: "Interrupted",
 }
-NON_FINITE, PEER_LOST, SOLVER_ERROR, PROTOCOL_ERROR, INTERRUPTED = 4, 7, 8, 9, 10
+VERSION_MISMATCH, NON_FINITE, PEER_LOST, SOLVER_ERROR, PROTOCOL_ERROR, INTERRUPTED = 1, 4, 7, 8, 9, 10
 FLAG_FREE_SIDE = 1
 MESSAGE_BYTES = 256
 
@@ -766,6 +766,10 @@ def structure_loop(endpoint, beam, outputs):
     while True:
         role, h, payload = endpoint.receive(FLUID, wanted)
         started = time.perf_counter()
+        if h.protocol_version != PROTOCOL_VERSION:
+            raise Failure(VERSION_MISMATCH, (
+                f"{ROLE_NAME[role]} speaks protocol version {h.protocol_version}, "
+                f"this process version {PROTOCOL_VERSION}"))
         if h.command == ITERATE:
             if payload.size != n * dim:
                 raise Failure(PROTOCOL_ERROR,
