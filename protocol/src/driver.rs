@@ -5,7 +5,7 @@
 //! structure → Iterate(ũ) → coupler, repeated; then coupler → AcceptStep(u) → structure →
 //! AcceptStep(x, V) → fluid → AcceptStep → coupler.
 
-use crate::handler::{FluidHandler, Geometry, HandlerError, StepInfo, StructureHandler};
+use crate::handler::{Geometry, HandlerError, StepInfo};
 use crate::transport::{Endpoint, Received, Timeouts, TransportError};
 use crate::wire::{Command, Header, PROTOCOL_VERSION, Role, Status};
 use std::fmt;
@@ -129,11 +129,11 @@ pub struct ParticipantStats {
     pub wait_seconds: f64,
 }
 
-fn first_non_finite(values: &[f64]) -> Option<usize> {
+pub(crate) fn first_non_finite(values: &[f64]) -> Option<usize> {
     values.iter().position(|v| !v.is_finite())
 }
 
-fn info_of(h: &Header) -> StepInfo {
+pub(crate) fn info_of(h: &Header) -> StepInfo {
     StepInfo {
         step: h.step,
         iteration: h.iteration as u32,
@@ -142,7 +142,7 @@ fn info_of(h: &Header) -> StepInfo {
     }
 }
 
-fn reply_header(endpoint: &Endpoint, command: Command, to: &Header) -> Header {
+pub(crate) fn reply_header(endpoint: &Endpoint, command: Command, to: &Header) -> Header {
     Header {
         dimension: to.dimension,
         count: to.count,
@@ -155,7 +155,11 @@ fn reply_header(endpoint: &Endpoint, command: Command, to: &Header) -> Header {
 }
 
 /// Length check of a received payload.
-fn expect_len(sample: &Received, expected: usize, what: &str) -> Result<(), DriverError> {
+pub(crate) fn expect_len(
+    sample: &Received,
+    expected: usize,
+    what: &str,
+) -> Result<(), DriverError> {
     let got = sample.payload().len();
     if got == expected {
         Ok(())
@@ -213,7 +217,7 @@ pub fn decode_geometry(header: &Header, payload: &[f64]) -> Result<Geometry, Dri
     })
 }
 
-fn check_version(header: &Header, from: Role) -> Result<(), DriverError> {
+pub(crate) fn check_version(header: &Header, from: Role) -> Result<(), DriverError> {
     if header.protocol_version == PROTOCOL_VERSION {
         Ok(())
     } else {
@@ -228,7 +232,7 @@ fn check_version(header: &Header, from: Role) -> Result<(), DriverError> {
     }
 }
 
-fn solver_error(role: Role, h: &Header, e: HandlerError) -> DriverError {
+pub(crate) fn solver_error(role: Role, h: &Header, e: HandlerError) -> DriverError {
     DriverError::Solver {
         role,
         step: h.step,
@@ -238,7 +242,7 @@ fn solver_error(role: Role, h: &Header, e: HandlerError) -> DriverError {
 }
 
 /// Reports an error to the peers (unless it came from them) and returns it.
-fn fail(endpoint: &mut Endpoint, error: DriverError) -> DriverError {
+pub(crate) fn fail(endpoint: &mut Endpoint, error: DriverError) -> DriverError {
     if !error.from_peer() {
         endpoint.abort(error.status(), &error.to_string());
     }
@@ -275,256 +279,11 @@ fn ignored(role: Role) -> fn(Role, &Header) -> bool {
     }
 }
 
-fn connect(role: Role, options: &ConnectOptions) -> Result<Endpoint, DriverError> {
+pub(crate) fn connect(role: Role, options: &ConnectOptions) -> Result<Endpoint, DriverError> {
     let mut endpoint = Endpoint::connect(role, &options.run_id, options.timeouts)?;
     endpoint.set_protocol_version(options.protocol_version);
     endpoint.set_ignore(ignored(role));
     Ok(endpoint)
-}
-
-/// Runs `handler` as the structure participant until the coupler says Finish.
-pub fn drive_structure(
-    options: &ConnectOptions,
-    handler: &mut dyn StructureHandler,
-) -> Result<ParticipantStats, DriverError> {
-    let mut endpoint = connect(Role::Structure, options)?;
-    let result = structure_loop(&mut endpoint, handler);
-    result.map_err(|e| fail(&mut endpoint, e))
-}
-
-fn structure_loop(
-    endpoint: &mut Endpoint,
-    handler: &mut dyn StructureHandler,
-) -> Result<ParticipantStats, DriverError> {
-    let mut stats = ParticipantStats::default();
-    let role = Role::Structure;
-    let started = Instant::now();
-    let geometry = handler.declare().map_err(|e| DriverError::Solver {
-        role,
-        step: 0,
-        iteration: 0,
-        message: e.to_string(),
-    })?;
-    let (n, d) = (geometry.count(), geometry.dimension);
-    if geometry.positions.len() != n * d || geometry.flags.len() != n {
-        return Err(DriverError::Protocol(format!(
-            "declared geometry is inconsistent: {n} volumes, {} positions, {} flags",
-            geometry.positions.len(),
-            geometry.flags.len()
-        )));
-    }
-    let mut header = endpoint.header(Command::Initialize);
-    header.dimension = d as u32;
-    header.count = n as u64;
-    header.compute_seconds = started.elapsed().as_secs_f64();
-    endpoint.send_with::<DriverError>(header, n * (d + 2), |buf, _| {
-        encode_geometry(&geometry, buf);
-        Ok(())
-    })??;
-
-    loop {
-        let waited = Instant::now();
-        let (from, sample) =
-            endpoint.receive(Role::Fluid, |from, h| match (from, h.command()) {
-                (Role::Fluid, Some(Command::Iterate)) => true,
-                (Role::Coupler, Some(Command::AcceptStep | Command::Finish)) => true,
-                _ => false,
-            })?;
-        stats.wait_seconds += waited.elapsed().as_secs_f64();
-        let h = *sample.user_header();
-        let compute = Instant::now();
-        match (from, h.command()) {
-            (Role::Fluid, Some(Command::Iterate)) => {
-                expect_len(&sample, n * d, "forces")?;
-                if let Some(index) = first_non_finite(sample.payload()) {
-                    return Err(DriverError::NonFinite {
-                        role: Role::Fluid,
-                        what: "forces",
-                        step: h.step,
-                        iteration: h.iteration,
-                        index,
-                    });
-                }
-                let info = info_of(&h);
-                let reply = reply_header(endpoint, Command::Iterate, &h);
-                endpoint.send_with(reply, n * d, |velocities, reply| {
-                    handler
-                        .iterate(&info, sample.payload(), velocities)
-                        .map_err(|e| solver_error(role, &h, e))?;
-                    if let Some(index) = first_non_finite(velocities) {
-                        return Err(DriverError::NonFinite {
-                            role,
-                            what: "velocities",
-                            step: h.step,
-                            iteration: h.iteration,
-                            index,
-                        });
-                    }
-                    reply.compute_seconds = compute.elapsed().as_secs_f64();
-                    Ok(())
-                })??;
-                stats.iterations += 1;
-            }
-            (Role::Coupler, Some(Command::AcceptStep)) => {
-                let info = info_of(&h);
-                let reply = reply_header(endpoint, Command::AcceptStep, &h);
-                endpoint.send_with(reply, n * d + n, |buf, reply| {
-                    let (positions, volumes) = buf.split_at_mut(n * d);
-                    handler
-                        .accept(&info, positions, volumes)
-                        .map_err(|e| solver_error(role, &h, e))?;
-                    if let Some(index) = first_non_finite(buf) {
-                        return Err(DriverError::NonFinite {
-                            role,
-                            what: "geometry",
-                            step: h.step,
-                            iteration: h.iteration,
-                            index,
-                        });
-                    }
-                    reply.compute_seconds = compute.elapsed().as_secs_f64();
-                    Ok(())
-                })??;
-                stats.steps += 1;
-            }
-            _ => {
-                // Finish
-                handler.finish().map_err(|e| solver_error(role, &h, e))?;
-                endpoint.mark_departed(Role::Coupler);
-                endpoint.mark_departed(Role::Fluid);
-                endpoint.send(reply_header(endpoint, Command::Finish, &h), &[])?;
-                endpoint.linger(&[Role::Coupler], crate::transport::LINGER);
-                stats.compute_seconds += compute.elapsed().as_secs_f64();
-                return Ok(stats);
-            }
-        }
-        stats.compute_seconds += compute.elapsed().as_secs_f64();
-    }
-}
-
-/// Runs `handler` as the fluid participant until the coupler says Finish.
-pub fn drive_fluid(
-    options: &ConnectOptions,
-    handler: &mut dyn FluidHandler,
-) -> Result<ParticipantStats, DriverError> {
-    let mut endpoint = connect(Role::Fluid, options)?;
-    let result = fluid_loop(&mut endpoint, handler);
-    result.map_err(|e| fail(&mut endpoint, e))
-}
-
-fn fluid_loop(
-    endpoint: &mut Endpoint,
-    handler: &mut dyn FluidHandler,
-) -> Result<ParticipantStats, DriverError> {
-    let mut stats = ParticipantStats::default();
-    let role = Role::Fluid;
-    // Handshake: read the declaration, build the particle set, acknowledge.
-    let (_, declaration) = endpoint.receive_within(
-        Role::Structure,
-        |from, h| from == Role::Structure && h.command() == Some(Command::Initialize),
-        endpoint.timeouts().startup,
-    )?;
-    let dh = *declaration.user_header();
-    let started = Instant::now();
-    let geometry = check_version(&dh, Role::Structure)
-        .and_then(|()| decode_geometry(&dh, declaration.payload()));
-    let geometry = match geometry {
-        Ok(g) => g,
-        Err(e) => {
-            refuse(endpoint, &dh, &e);
-            return Err(e);
-        }
-    };
-    drop(declaration);
-    if let Err(e) = handler.initialize(&geometry) {
-        let e = DriverError::Refused {
-            status: Status::SolverError,
-            text: format!("fluid refused the declaration: {e}"),
-        };
-        refuse(endpoint, &dh, &e);
-        return Err(e);
-    }
-    let (n, d) = (geometry.count(), geometry.dimension);
-    let mut ack = reply_header(endpoint, Command::Initialize, &dh);
-    ack.compute_seconds = started.elapsed().as_secs_f64();
-    endpoint.send(ack, &[])?;
-
-    loop {
-        let waited = Instant::now();
-        let (_, sample) = endpoint.receive(Role::Coupler, |from, h| {
-            from == Role::Coupler
-                && matches!(
-                    h.command(),
-                    Some(Command::Iterate | Command::AcceptStep | Command::Finish)
-                )
-        })?;
-        stats.wait_seconds += waited.elapsed().as_secs_f64();
-        let h = *sample.user_header();
-        let compute = Instant::now();
-        match h.command() {
-            Some(Command::Iterate) => {
-                expect_len(&sample, n * d, "velocities")?;
-                let info = info_of(&h);
-                let reply = reply_header(endpoint, Command::Iterate, &h);
-                endpoint.send_with(reply, n * d, |forces, reply| {
-                    handler
-                        .iterate(&info, sample.payload(), forces)
-                        .map_err(|e| solver_error(role, &h, e))?;
-                    if let Some(index) = first_non_finite(forces) {
-                        return Err(DriverError::NonFinite {
-                            role,
-                            what: "forces",
-                            step: h.step,
-                            iteration: h.iteration,
-                            index,
-                        });
-                    }
-                    reply.compute_seconds = compute.elapsed().as_secs_f64();
-                    Ok(())
-                })??;
-                stats.iterations += 1;
-            }
-            Some(Command::AcceptStep) => {
-                expect_len(&sample, n * d, "accepted velocities")?;
-                let step = h.step;
-                let (_, geometry) = endpoint.receive(Role::Structure, |from, g| {
-                    from == Role::Structure
-                        && g.command() == Some(Command::AcceptStep)
-                        && g.step == step
-                })?;
-                expect_len(&geometry, n * d + n, "accepted geometry")?;
-                let (positions, volumes) = geometry.payload().split_at(n * d);
-                handler
-                    .accept(&info_of(&h), sample.payload(), positions, volumes)
-                    .map_err(|e| solver_error(role, &h, e))?;
-                let mut reply = reply_header(endpoint, Command::AcceptStep, &h);
-                reply.compute_seconds = compute.elapsed().as_secs_f64();
-                endpoint.send(reply, &[])?;
-                stats.steps += 1;
-            }
-            _ => {
-                handler.finish().map_err(|e| solver_error(role, &h, e))?;
-                endpoint.mark_departed(Role::Coupler);
-                endpoint.mark_departed(Role::Structure);
-                endpoint.send(reply_header(endpoint, Command::Finish, &h), &[])?;
-                endpoint.linger(&[Role::Coupler], crate::transport::LINGER);
-                stats.compute_seconds += compute.elapsed().as_secs_f64();
-                return Ok(stats);
-            }
-        }
-        stats.compute_seconds += compute.elapsed().as_secs_f64();
-    }
-}
-
-/// Answers a declaration with a refusal (the coupler then aborts the run).
-fn refuse(endpoint: &Endpoint, to: &Header, error: &DriverError) {
-    let mut ack = reply_header(endpoint, Command::Initialize, to);
-    ack.status = error.status() as u32;
-    match error {
-        DriverError::Refused { text, .. } => ack.set_text(text),
-        other => ack.set_text(&other.to_string()),
-    }
-    let _ = endpoint.send(ack, &[]);
 }
 
 /// Timings reported by the solvers for one exchange.
