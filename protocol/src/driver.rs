@@ -94,7 +94,7 @@ impl DriverError {
     }
 
     /// True when the error came from a peer's Abort (then it need not be echoed back).
-    fn from_peer(&self) -> bool {
+    fn came_from_peer(&self) -> bool {
         matches!(self, DriverError::Transport(TransportError::Aborted { .. }))
     }
 }
@@ -243,7 +243,7 @@ pub(crate) fn solver_error(role: Role, h: &Header, e: HandlerError) -> DriverErr
 
 /// Reports an error to the peers (unless it came from them) and returns it.
 pub(crate) fn fail(endpoint: &mut Endpoint, error: DriverError) -> DriverError {
-    if !error.from_peer() {
+    if !error.came_from_peer() {
         endpoint.abort(error.status(), &error.to_string());
     }
     error
@@ -341,16 +341,16 @@ impl CouplerLink {
         check_version(&dh, Role::Structure)?;
         let geometry = decode_geometry(&dh, declaration.payload())?;
         drop(declaration);
-        if let Some(expected) = dimension {
-            if geometry.dimension != expected {
-                return Err(DriverError::Refused {
-                    status: Status::DimensionMismatch,
-                    text: format!(
-                        "structure declares {}D particles, the scene is {expected}D",
-                        geometry.dimension
-                    ),
-                });
-            }
+        if let Some(expected) = dimension
+            && geometry.dimension != expected
+        {
+            return Err(DriverError::Refused {
+                status: Status::DimensionMismatch,
+                text: format!(
+                    "structure declares {}D particles, the scene is {expected}D",
+                    geometry.dimension
+                ),
+            });
         }
         let (_, ack) = self.endpoint.receive_within(
             Role::Fluid,

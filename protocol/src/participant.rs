@@ -175,18 +175,20 @@ impl Participant {
         let waited = Instant::now();
         let role = self.role;
         let (from, sample) = self.endpoint.receive(Role::Coupler, move |from, h| {
-            match (role, from, h.command()) {
-                (Role::Structure, Role::Fluid, Some(Command::Iterate)) => true,
-                (Role::Structure, Role::Coupler, Some(Command::AcceptStep | Command::Finish)) => {
-                    true
-                }
-                (
-                    Role::Fluid,
-                    Role::Coupler,
-                    Some(Command::Iterate | Command::AcceptStep | Command::Finish),
-                ) => true,
-                _ => false,
-            }
+            matches!(
+                (role, from, h.command()),
+                (Role::Structure, Role::Fluid, Some(Command::Iterate))
+                    | (
+                        Role::Structure,
+                        Role::Coupler,
+                        Some(Command::AcceptStep | Command::Finish)
+                    )
+                    | (
+                        Role::Fluid,
+                        Role::Coupler,
+                        Some(Command::Iterate | Command::AcceptStep | Command::Finish)
+                    )
+            )
         })?;
         self.stats.wait_seconds += waited.elapsed().as_secs_f64();
         let h = *sample.user_header();

@@ -374,7 +374,7 @@ impl Endpoint {
                 return;
             }
             polls += 1;
-            if polls % 10 == 0 {
+            if polls.is_multiple_of(10) {
                 let _ = self.node.try_cleanup_dead_nodes();
             }
             std::thread::sleep(Duration::from_millis(5));
@@ -561,7 +561,7 @@ impl Endpoint {
             let _ = self.listener.timed_wait(|_| {}, POLL);
             self.check_signal()?;
             polls += 1;
-            if polls % CLEANUP_EVERY == 0 {
+            if polls.is_multiple_of(CLEANUP_EVERY) {
                 lost = self.check_peers().err();
             }
             if start.elapsed() > timeout {

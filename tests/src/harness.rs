@@ -114,15 +114,15 @@ pub fn wait_all(processes: &mut [Process], timeout: Duration) -> Vec<Outcome> {
     let mut outcomes: Vec<Option<Outcome>> = vec![None; processes.len()];
     loop {
         for (p, o) in processes.iter_mut().zip(outcomes.iter_mut()) {
-            if o.is_none() {
-                if let Ok(Some(status)) = p.child.try_wait() {
-                    *o = Some(Outcome {
-                        name: p.name.clone(),
-                        status: Some(status),
-                        exited_after: start.elapsed().as_secs_f64(),
-                        log: String::new(),
-                    });
-                }
+            if o.is_none()
+                && let Ok(Some(status)) = p.child.try_wait()
+            {
+                *o = Some(Outcome {
+                    name: p.name.clone(),
+                    status: Some(status),
+                    exited_after: start.elapsed().as_secs_f64(),
+                    log: String::new(),
+                });
             }
         }
         if outcomes.iter().all(Option::is_some) {
@@ -202,10 +202,10 @@ pub fn nodes_of_run(run_id: &str) -> Vec<String> {
             NodeState::Dead(v) => v.details().as_ref().map(|d| d.name().as_str().to_string()),
             NodeState::Inaccessible(_) | NodeState::Undefined(_) => None,
         };
-        if let Some(name) = name {
-            if name.contains(run_id) {
-                found.push(name);
-            }
+        if let Some(name) = name
+            && name.contains(run_id)
+        {
+            found.push(name);
         }
         CallbackProgression::Continue
     });

@@ -43,7 +43,7 @@ impl ModelStructure {
 
     fn rest_position(&self, i: usize) -> f64 {
         // Particles on a line along x, spaced 1 cm.
-        if i % self.dimension == 0 {
+        if i.is_multiple_of(self.dimension) {
             0.01 * (i / self.dimension) as f64
         } else {
             0.0
@@ -130,14 +130,14 @@ impl ModelFluid {
 
 impl FluidHandler for ModelFluid {
     fn initialize(&mut self, geometry: &Geometry) -> Result<(), HandlerError> {
-        if let Some(n) = self.expect_count {
-            if n != geometry.count() {
-                return Err(format!(
-                    "expected {n} fictitious particles, the structure declares {}",
-                    geometry.count()
-                )
-                .into());
-            }
+        if let Some(n) = self.expect_count
+            && n != geometry.count()
+        {
+            return Err(format!(
+                "expected {n} fictitious particles, the structure declares {}",
+                geometry.count()
+            )
+            .into());
         }
         let len = geometry.count() * geometry.dimension;
         let span = (len.max(2) - 1) as f64;
