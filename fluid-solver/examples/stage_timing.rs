@@ -37,6 +37,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let positions = solver.particles.position[start * 2..].to_vec();
     let volumes = solver.particles.volume[start..].to_vec();
     let mut krylov = 0;
+    let mut krylov_first = 0;
     for n in 1..=steps {
         for l in 0..iterations {
             // Plate velocity guesses converging geometrically (ratio 0.4, like Aitken) to a
@@ -57,6 +58,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             solver.iterate(&info, &velocities, &mut forces)?;
             if n > 1 {
                 krylov += solver.last_solve.iterations;
+                if l == 0 {
+                    krylov_first += solver.last_solve.iterations;
+                }
             }
         }
         let info = StepInfo {
@@ -92,6 +96,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "  PPE solve             {:8.2}  ({iterations} solves, {:.1} Krylov iterations each)",
         ms(mean.pressure_solve),
         krylov as f64 / (measured.len() as f64 * f64::from(iterations))
+    );
+    println!(
+        "                               ({:.1} in the first solve of a step, {:.1} in later ones)",
+        krylov_first as f64 / measured.len() as f64,
+        (krylov - krylov_first) as f64
+            / (measured.len() as f64 * f64::from(iterations.saturating_sub(1)).max(1.0))
     );
     println!("  projection + forces   {:8.2}", ms(mean.projection));
     println!("  update                {:8.2}", ms(mean.update));

@@ -31,7 +31,7 @@ pub enum FluidError {
     /// The Krylov solver did not reach its tolerance.
     #[error(
         "step {step}, iteration {iteration}: pressure solve did not converge after {krylov_iterations} \
-         BiCGSTAB iterations (relative residual {residual:.3e}, tolerance {tolerance:.1e})"
+         Krylov iterations (relative residual {residual:.3e}, tolerance {tolerance:.1e})"
     )]
     NotConverged {
         step: u64,

@@ -1,11 +1,20 @@
 //! The pressure Poisson equation (eq. 19): a non-symmetric sparse system, built and
 //! factorised (or preconditioned) once per step and solved once per coupling iteration.
 //!
-//! Two solvers, chosen by `fluid.pressure_solver`:
+//! Three solvers, chosen by `fluid.pressure_solver`:
 //! * [`PressureSolverKind::Lu`]: faer's sparse LU with partial pivoting. The CSR matrix of
 //!   the PPE is the CSC matrix of its transpose, so Aᵀ is factorised and Aᵀᵀ x = b solved.
 //! * [`PressureSolverKind::Bicgstab`]: BiCGSTAB with an ILU(0) preconditioner (right
 //!   preconditioning), warm-started from the previous solution.
+//! * [`PressureSolverKind::LaggedLu`] (default): restarted GMRES (right preconditioning)
+//!   with the sparse LU of an *earlier* step's matrix as the preconditioner. Particle
+//!   indices are stable and the particles move a fraction of a percent of d per step, so the
+//!   old LU stays an excellent approximate inverse (measured at d = 10 mm: one
+//!   preconditioned sweep reduces the residual by 1e-4 even ten steps after factorising).
+//!   A solve then costs 1–3 LU solves instead of ~20 ILU(0) BiCGSTAB iterations, and the
+//!   LU is rebuilt only when a step needed more than `fluid.pressure_refactor_iterations`
+//!   GMRES iterations in one solve, after `fluid.pressure_refactor_steps` steps, when the
+//!   number of unknowns changes, or when a solve with the stale LU fails.
 
 use crate::error::FluidError;
 use faer::linalg::solvers::Solve;
@@ -230,6 +239,74 @@ pub struct SolveReport {
     pub residual: f64,
 }
 
+/// How the PPE is solved (from the `[fluid]` scene section).
+#[derive(Debug, Clone, Copy)]
+pub struct SolverOptions {
+    /// Solver kind.
+    pub kind: PressureSolverKind,
+    /// Krylov relative tolerance ‖b − A x‖ / ‖b‖.
+    pub tolerance: f64,
+    /// Krylov iteration limit per solve.
+    pub max_iterations: usize,
+    /// `LaggedLu`: refactorise at the next step after a solve needed more iterations.
+    pub refactor_iterations: usize,
+    /// `LaggedLu`: refactorise at the latest after this many steps.
+    pub refactor_steps: u64,
+}
+
+/// The sparse LU of an earlier step's PPE matrix, kept across steps as a preconditioner.
+#[derive(Debug)]
+pub struct LaggedLu {
+    lu: faer::sparse::linalg::solvers::Lu<usize, f64>,
+    /// Step whose matrix was factorised.
+    built: u64,
+    /// Unknowns of that matrix.
+    size: usize,
+    /// Most GMRES iterations of one solve since the last [`PreparedSolver::prepare`].
+    worst: usize,
+}
+
+impl LaggedLu {
+    fn factorise(matrix: &SparseMatrix, step: u64) -> Result<Self, FluidError> {
+        Ok(Self {
+            lu: sparse_lu(matrix, step)?,
+            built: step,
+            size: matrix.size(),
+            worst: 0,
+        })
+    }
+
+    /// z = (LU)⁻¹ z.
+    fn apply(&self, z: &mut [f64]) {
+        let n = z.len();
+        self.lu
+            .solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(z, n, 1));
+    }
+}
+
+/// faer's sparse LU of Aᵀ (the CSR arrays of A are the CSC arrays of Aᵀ).
+fn sparse_lu(
+    matrix: &SparseMatrix,
+    step: u64,
+) -> Result<faer::sparse::linalg::solvers::Lu<usize, f64>, FluidError> {
+    let n = matrix.size();
+    let symbolic = SymbolicSparseColMat::new_checked(
+        n,
+        n,
+        matrix.row_offsets.clone(),
+        None,
+        matrix.columns.clone(),
+    );
+    let transpose = SparseColMat::new(symbolic, matrix.values.clone());
+    transpose
+        .sp_lu()
+        .map_err(|e| FluidError::Factorisation {
+            step,
+            unknowns: n,
+            reason: format!("{e:?}"),
+        })
+}
+
 /// The per-step prepared solver: factorisation or preconditioner of the step's matrix.
 #[derive(Debug)]
 pub enum PreparedSolver {
@@ -240,6 +317,11 @@ pub enum PreparedSolver {
         preconditioner: Box<Preconditioner>,
         tolerance: f64,
         max_iterations: usize,
+    },
+    /// GMRES with a (possibly earlier step's) sparse LU as preconditioner.
+    LaggedLu {
+        lu: Box<LaggedLu>,
+        options: SolverOptions,
     },
 }
 
@@ -255,13 +337,14 @@ pub struct SolveContext {
 impl PreparedSolver {
     /// Factorises or preconditions `matrix` (once per step). `aggregates` (one coarse id
     /// per unknown and the number of ids) enables the two-level BiCGSTAB preconditioner.
+    /// `previous` is the last step's solver: a [`PreparedSolver::LaggedLu`] keeps its
+    /// factorisation while it still served well (see the module docs).
     pub fn prepare(
         matrix: &SparseMatrix,
-        kind: PressureSolverKind,
-        tolerance: f64,
-        max_iterations: usize,
+        options: SolverOptions,
         step: u64,
         aggregates: Option<(Vec<u32>, usize)>,
+        previous: Option<Self>,
     ) -> Result<Self, FluidError> {
         let n = matrix.size();
         let fail = |reason: String| FluidError::Factorisation {
@@ -269,20 +352,8 @@ impl PreparedSolver {
             unknowns: n,
             reason,
         };
-        match kind {
-            PressureSolverKind::Lu => {
-                // CSR of A = CSC of Aᵀ.
-                let symbolic = SymbolicSparseColMat::new_checked(
-                    n,
-                    n,
-                    matrix.row_offsets.clone(),
-                    None,
-                    matrix.columns.clone(),
-                );
-                let transpose = SparseColMat::new(symbolic, matrix.values.clone());
-                let lu = transpose.sp_lu().map_err(|e| fail(format!("{e:?}")))?;
-                Ok(Self::Lu(Box::new(lu)))
-            }
+        match options.kind {
+            PressureSolverKind::Lu => Ok(Self::Lu(Box::new(sparse_lu(matrix, step)?))),
             PressureSolverKind::Bicgstab => {
                 let ilu =
                     IncompleteLu::new(matrix).ok_or_else(|| fail("zero pivot in ILU(0)".into()))?;
@@ -291,16 +362,42 @@ impl PreparedSolver {
                     .map(|(a, size)| CoarseCorrection::new(matrix, a, size));
                 Ok(Self::Bicgstab {
                     preconditioner: Box::new(Preconditioner { ilu, coarse }),
-                    tolerance,
-                    max_iterations,
+                    tolerance: options.tolerance,
+                    max_iterations: options.max_iterations,
                 })
             }
+            PressureSolverKind::LaggedLu => {
+                let reusable = match previous {
+                    Some(Self::LaggedLu { mut lu, .. })
+                        if lu.size == n
+                            && lu.worst <= options.refactor_iterations
+                            && step.saturating_sub(lu.built) < options.refactor_steps =>
+                    {
+                        lu.worst = 0;
+                        Some(lu)
+                    }
+                    _ => None,
+                };
+                let lu = match reusable {
+                    Some(lu) => lu,
+                    None => Box::new(LaggedLu::factorise(matrix, step)?),
+                };
+                Ok(Self::LaggedLu { lu, options })
+            }
+        }
+    }
+
+    /// Step whose matrix the preconditioner or factorisation was built from.
+    pub fn built_at(&self, step: u64) -> u64 {
+        match self {
+            Self::LaggedLu { lu, .. } => lu.built,
+            _ => step,
         }
     }
 
     /// Solves A x = b; `x` holds the warm start on entry (used by BiCGSTAB).
     pub fn solve(
-        &self,
+        &mut self,
         matrix: &SparseMatrix,
         rhs: &[f64],
         x: &mut [f64],
@@ -315,6 +412,7 @@ impl PreparedSolver {
                 let mut ax = vec![0.0; n];
                 matrix.multiply(x, &mut ax);
                 let residual = residual_norm(rhs, &ax) / rhs_norm.max(f64::MIN_POSITIVE);
+                let residual = if rhs_norm == 0.0 { 0.0 } else { residual };
                 if !residual.is_finite() || residual > 1e-6 {
                     return Err(FluidError::NotConverged {
                         step: context.step,
@@ -342,6 +440,22 @@ impl PreparedSolver {
                 *max_iterations,
                 context,
             ),
+            Self::LaggedLu { lu, options } => {
+                let guess = x.to_vec();
+                let first = gmres(matrix, lu, rhs, x, options, context);
+                let report = match first {
+                    Ok(report) => report,
+                    Err(_) if lu.built != context.step => {
+                        // The stale LU no longer serves: factorise this step's matrix, retry.
+                        **lu = LaggedLu::factorise(matrix, context.step)?;
+                        x.copy_from_slice(&guess);
+                        gmres(matrix, lu, rhs, x, options, context)?
+                    }
+                    Err(e) => return Err(e),
+                };
+                lu.worst = lu.worst.max(report.iterations);
+                Ok(report)
+            }
         }
     }
 }
@@ -369,6 +483,139 @@ fn residual_norm(b: &[f64], ax: &[f64]) -> f64 {
         .map(|(x, y)| (x - y) * (x - y))
         .sum::<f64>()
         .sqrt()
+}
+
+/// GMRES iterations between restarts.
+const GMRES_RESTART: usize = 30;
+
+/// Restarted GMRES(m) with right preconditioning by `m` (Saad & Schultz 1986), modified
+/// Gram–Schmidt and Givens rotations. Convergence is decided on the true residual
+/// ‖b − A x‖ / ‖b‖, recomputed whenever the Arnoldi estimate falls below the tolerance.
+fn gmres(
+    a: &SparseMatrix,
+    m: &LaggedLu,
+    b: &[f64],
+    x: &mut [f64],
+    options: &SolverOptions,
+    context: SolveContext,
+) -> Result<SolveReport, FluidError> {
+    let n = a.size();
+    let b_norm = norm(b);
+    if b_norm == 0.0 {
+        x.fill(0.0);
+        return Ok(SolveReport {
+            iterations: 0,
+            residual: 0.0,
+        });
+    }
+    let tolerance = options.tolerance;
+    let mut r = vec![0.0; n];
+    let mut iterations = 0;
+    let mut basis: Vec<Vec<f64>> = Vec::new();
+    let mut directions: Vec<Vec<f64>> = Vec::new();
+    loop {
+        a.multiply(x, &mut r);
+        r.par_iter_mut().zip(b).for_each(|(r, b)| *r = b - *r);
+        let beta = norm(&r);
+        let residual = beta / b_norm;
+        if residual <= tolerance {
+            return Ok(SolveReport {
+                iterations,
+                residual,
+            });
+        }
+        if iterations >= options.max_iterations || !residual.is_finite() {
+            return Err(FluidError::NotConverged {
+                step: context.step,
+                iteration: context.iteration,
+                krylov_iterations: iterations,
+                residual,
+                tolerance,
+            });
+        }
+        // Arnoldi from v₀ = r / β.
+        basis.truncate(0);
+        let mut v0 = std::mem::take(&mut r);
+        v0.par_iter_mut().for_each(|v| *v /= beta);
+        basis.push(v0);
+        let mut hessenberg: Vec<Vec<f64>> = Vec::new();
+        let (mut cosines, mut sines): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+        let mut g = vec![beta];
+        let mut used = 0;
+        while used < GMRES_RESTART && iterations < options.max_iterations {
+            let j = used;
+            if directions.len() <= j {
+                directions.push(vec![0.0; n]);
+            }
+            let z = &mut directions[j];
+            z.copy_from_slice(&basis[j]);
+            m.apply(z);
+            let mut w = vec![0.0; n];
+            a.multiply(z, &mut w);
+            let mut h = vec![0.0; j + 2];
+            for (i, v) in basis.iter().enumerate() {
+                let hij = dot(&w, v);
+                h[i] = hij;
+                w.par_iter_mut().zip(v).for_each(|(w, v)| *w -= hij * v);
+            }
+            let w_norm = norm(&w);
+            h[j + 1] = w_norm;
+            for i in 0..j {
+                let (c, s) = (cosines[i], sines[i]);
+                let (hi, hk) = (h[i], h[i + 1]);
+                h[i] = c * hi + s * hk;
+                h[i + 1] = -s * hi + c * hk;
+            }
+            let radius = h[j].hypot(h[j + 1]);
+            let (c, s) = if radius == 0.0 {
+                (1.0, 0.0)
+            } else {
+                (h[j] / radius, h[j + 1] / radius)
+            };
+            h[j] = radius;
+            h[j + 1] = 0.0;
+            cosines.push(c);
+            sines.push(s);
+            g.push(-s * g[j]);
+            g[j] *= c;
+            hessenberg.push(h);
+            used += 1;
+            iterations += 1;
+            let estimate = g[j + 1].abs() / b_norm;
+            if estimate <= tolerance || w_norm == 0.0 || !estimate.is_finite() {
+                break;
+            }
+            w.par_iter_mut().for_each(|w| *w /= w_norm);
+            basis.push(w);
+        }
+        // y = H⁻¹ g (upper triangular), x += Z y.
+        let mut y = vec![0.0; used];
+        for i in (0..used).rev() {
+            let tail: f64 = (i + 1..used).map(|k| hessenberg[k][i] * y[k]).sum();
+            y[i] = (g[i] - tail) / hessenberg[i][i];
+        }
+        if y.iter().any(|v| !v.is_finite()) {
+            return Err(FluidError::NotConverged {
+                step: context.step,
+                iteration: context.iteration,
+                krylov_iterations: iterations,
+                residual: f64::NAN,
+                tolerance,
+            });
+        }
+        let directions = &directions[..used];
+        x.par_iter_mut()
+            .enumerate()
+            .with_min_len(1024)
+            .for_each(|(i, x)| {
+                *x += directions
+                    .iter()
+                    .zip(&y)
+                    .map(|(z, y)| z[i] * y)
+                    .sum::<f64>();
+            });
+        r = vec![0.0; n];
+    }
 }
 
 /// Right-preconditioned BiCGSTAB (van der Vorst 1992).
@@ -465,6 +712,68 @@ fn bicgstab(
 mod tests {
     use super::*;
 
+    fn options(kind: PressureSolverKind) -> SolverOptions {
+        SolverOptions {
+            kind,
+            tolerance: 1e-12,
+            max_iterations: 500,
+            refactor_iterations: 4,
+            refactor_steps: 200,
+        }
+    }
+
+    /// An LU of a perturbed matrix still preconditions the exact one: GMRES reaches the
+    /// tolerance in a few iterations, and a badly stale LU is replaced, not a failure.
+    #[test]
+    fn lagged_lu_preconditions_a_drifted_matrix() {
+        let n = 300;
+        let matrix = |shift: f64| {
+            SparseMatrix::from_rows(
+                (0..n)
+                    .map(|i| {
+                        let mut row = vec![(i, 2.5 + shift * (i as f64 * 0.1).sin())];
+                        if i > 0 {
+                            row.push((i - 1, -1.4));
+                        }
+                        if i + 1 < n {
+                            row.push((i + 1, -0.6 - shift));
+                        }
+                        row
+                    })
+                    .collect(),
+            )
+        };
+        let old = matrix(0.0);
+        for (shift, step) in [(1e-3, 2), (0.5, 3)] {
+            let new = matrix(shift);
+            let exact: Vec<f64> = (0..n).map(|i| (i as f64 * 0.05).cos()).collect();
+            let mut b = vec![0.0; n];
+            new.multiply(&exact, &mut b);
+            let mut solver = PreparedSolver::prepare(
+                &new,
+                SolverOptions {
+                    max_iterations: 3,
+                    ..options(PressureSolverKind::LaggedLu)
+                },
+                step,
+                None,
+                Some(
+                    PreparedSolver::prepare(&old, options(PressureSolverKind::LaggedLu), 1, None, None)
+                        .expect("factorises"),
+                ),
+            )
+            .expect("prepares");
+            assert_eq!(solver.built_at(step), 1, "the old LU is reused");
+            let mut x = vec![0.0; n];
+            let context = SolveContext { step, iteration: 0 };
+            let report = solver.solve(&new, &b, &mut x, context).expect("solves");
+            assert!(report.residual <= 1e-12, "{report:?}");
+            if shift > 0.1 {
+                assert_eq!(solver.built_at(step), step, "stale LU replaced");
+            }
+        }
+    }
+
     /// A non-symmetric 1D convection–diffusion matrix: LU and BiCGSTAB agree with the
     /// manufactured solution.
     #[test]
@@ -490,10 +799,14 @@ mod tests {
             step: 1,
             iteration: 0,
         };
-        for kind in [PressureSolverKind::Lu, PressureSolverKind::Bicgstab] {
+        for kind in [
+            PressureSolverKind::Lu,
+            PressureSolverKind::Bicgstab,
+            PressureSolverKind::LaggedLu,
+        ] {
             let aggregates = Some(((0..n).map(|i| (i / 20) as u32).collect(), n / 20));
-            let solver =
-                PreparedSolver::prepare(&a, kind, 1e-12, 500, 1, aggregates).expect("prepares");
+            let mut solver =
+                PreparedSolver::prepare(&a, options(kind), 1, aggregates, None).expect("prepares");
             let mut x = vec![0.0; n];
             solver.solve(&a, &b, &mut x, context).expect("solves");
             let error = x

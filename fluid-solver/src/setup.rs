@@ -27,6 +27,8 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
         pressure_solver: fluid.pressure_solver,
         pressure_tolerance: fluid.pressure_tolerance,
         pressure_max_iterations: fluid.pressure_max_iterations as usize,
+        pressure_refactor_iterations: fluid.pressure_refactor_iterations as usize,
+        pressure_refactor_steps: fluid.pressure_refactor_steps,
     };
     let stages = Stages {
         gravity: fluid.has(Effect::Gravity).then(|| Gravity {

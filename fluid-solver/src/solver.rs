@@ -16,7 +16,7 @@ use crate::kernel::Kernel;
 use crate::neighbours::Neighbours;
 use crate::operators::{Operators, Order, Stencil};
 use crate::particles::{Kind, Particles};
-use crate::pressure::{PreparedSolver, SolveContext, SolveReport, SparseMatrix};
+use crate::pressure::{PreparedSolver, SolveContext, SolverOptions, SolveReport, SparseMatrix};
 use crate::stages::{BodyFrame, BodyRow, Stages};
 use crate::timing::{Stage, Timing};
 use protocol::scene::fluid::PressureSolverKind;
@@ -44,6 +44,10 @@ pub struct Settings {
     pub pressure_tolerance: f64,
     /// Krylov iteration limit.
     pub pressure_max_iterations: usize,
+    /// `lagged-lu`: refactorise after a solve needed more GMRES iterations than this.
+    pub pressure_refactor_iterations: usize,
+    /// `lagged-lu`: refactorise at the latest after this many steps.
+    pub pressure_refactor_steps: u64,
 }
 
 /// Everything that depends on the step-start positions xⁿ only, built on the first
@@ -95,6 +99,9 @@ pub struct FluidSolver<const D: usize> {
     pub last_solve: SolveReport,
     #[serde(skip)]
     frame: Option<StepFrame<D>>,
+    /// The last accepted step's PPE solver, offered to the next step for reuse (lagged LU).
+    #[serde(skip)]
+    previous_solver: Option<PreparedSolver>,
 }
 
 impl<const D: usize> FluidSolver<D> {
@@ -111,6 +118,7 @@ impl<const D: usize> FluidSolver<D> {
             timing: Timing::default(),
             last_solve: SolveReport::default(),
             frame: None,
+            previous_solver: None,
         }
     }
 
@@ -234,6 +242,7 @@ impl<const D: usize> FluidSolver<D> {
         self.step = info.step;
         self.timing.stop(Stage::Update, timer);
         self.timing.end_step(info.step, frame.iterations);
+        self.previous_solver = Some(frame.solver);
         Ok(())
     }
 
@@ -279,16 +288,18 @@ impl<const D: usize> FluidSolver<D> {
         self.timing.stop(Stage::PressureAssembly, timer);
 
         let timer = self.timing.start();
-        let aggregates = self.aggregates(&free_surface, body.as_ref());
         let s = &self.settings;
-        let solver = PreparedSolver::prepare(
-            &matrix,
-            s.pressure_solver,
-            s.pressure_tolerance,
-            s.pressure_max_iterations,
-            step,
-            Some(aggregates),
-        )?;
+        let aggregates = (s.pressure_solver == PressureSolverKind::Bicgstab)
+            .then(|| self.aggregates(&free_surface, body.as_ref()));
+        let options = SolverOptions {
+            kind: s.pressure_solver,
+            tolerance: s.pressure_tolerance,
+            max_iterations: s.pressure_max_iterations,
+            refactor_iterations: s.pressure_refactor_iterations,
+            refactor_steps: s.pressure_refactor_steps,
+        };
+        let previous = self.previous_solver.take();
+        let solver = PreparedSolver::prepare(&matrix, options, step, aggregates, previous)?;
         self.timing.stop(Stage::PressureFactorisation, timer);
 
         let (nf, start) = (
@@ -707,6 +718,12 @@ impl<const D: usize> FluidSolver<D> {
         self.forces.copy_from_slice(forces);
         self.timing.stop(Stage::Projection, timer);
         Ok(())
+    }
+
+    /// The current step's PPE matrix, fluid rows then body rows (for diagnostics and
+    /// benchmarks; `None` before the first iteration of a step).
+    pub fn pressure_matrix(&self) -> Option<&SparseMatrix> {
+        self.frame.as_ref().map(|f| &f.matrix)
     }
 
     /// Free-surface flags of the fluid particles in the current step (empty before the first

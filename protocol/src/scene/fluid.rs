@@ -60,10 +60,15 @@ pub enum PressureSolverKind {
     /// Sparse LU (faer), factorised once per step and reused by every coupling iteration.
     /// Exact, but its factorisation costs ≈ 0.46 s per step at 20 000 particles (2D).
     Lu,
-    /// BiCGSTAB with an ILU(0) preconditioner built once per step, warm-started from the
-    /// previous pressure (default: ≈ 10 ms per step at 20 000 particles).
-    #[default]
+    /// BiCGSTAB with an ILU(0) + coarse-grid preconditioner built once per step,
+    /// warm-started from the previous pressure (≈ 20 Krylov iterations per solve).
     Bicgstab,
+    /// GMRES preconditioned by the sparse LU of an earlier step's matrix (default). The PPE
+    /// matrix drifts slowly with the particles, so one factorisation serves many steps: a
+    /// solve costs 1–3 LU solves, and the LU is rebuilt from the current matrix when a step
+    /// needed more than `pressure_refactor_iterations` Krylov iterations in a solve.
+    #[default]
+    LaggedLu,
 }
 
 /// An axis-aligned box `[min, max]` (m), filled with particles at the lattice cell centres
@@ -131,6 +136,14 @@ pub struct Fluid {
     /// Krylov iteration limit per solve. Default 2000.
     #[serde(default = "default_pressure_max_iterations")]
     pub pressure_max_iterations: u64,
+    /// `lagged-lu` only: the LU is refactorised at the next step once a solve needed more
+    /// than this many GMRES iterations, in [1, 100]. Default 4.
+    #[serde(default = "default_pressure_refactor_iterations")]
+    pub pressure_refactor_iterations: u64,
+    /// `lagged-lu` only: the LU is refactorised at the latest after this many steps, in
+    /// [1, 100 000]. Default 200.
+    #[serde(default = "default_pressure_refactor_steps")]
+    pub pressure_refactor_steps: u64,
     /// A fluid particle is on the free surface when its uncorrected ∇·r falls below this
     /// fraction of the dimension (Lind et al. 2012 use 0.75). Default 0.75.
     #[serde(default = "default_free_surface_threshold")]
@@ -168,6 +181,12 @@ fn default_pressure_tolerance() -> f64 {
 fn default_pressure_max_iterations() -> u64 {
     2000
 }
+fn default_pressure_refactor_iterations() -> u64 {
+    4
+}
+fn default_pressure_refactor_steps() -> u64 {
+    200
+}
 fn default_free_surface_threshold() -> f64 {
     0.75
 }
@@ -192,6 +211,8 @@ impl Default for Fluid {
             pressure_solver: PressureSolverKind::default(),
             pressure_tolerance: default_pressure_tolerance(),
             pressure_max_iterations: default_pressure_max_iterations(),
+            pressure_refactor_iterations: default_pressure_refactor_iterations(),
+            pressure_refactor_steps: default_pressure_refactor_steps(),
             free_surface_threshold: default_free_surface_threshold(),
             shifting_coefficient: default_shifting_coefficient(),
             conditioning_floor: default_conditioning_floor(),
@@ -241,6 +262,18 @@ impl Fluid {
             self.pressure_max_iterations,
             1,
             1_000_000,
+        )?;
+        check.within_int(
+            "fluid.pressure_refactor_iterations",
+            self.pressure_refactor_iterations,
+            1,
+            100,
+        )?;
+        check.within_int(
+            "fluid.pressure_refactor_steps",
+            self.pressure_refactor_steps,
+            1,
+            100_000,
         )?;
         check.within(
             "fluid.free_surface_threshold",

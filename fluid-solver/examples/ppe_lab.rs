@@ -1,0 +1,106 @@
+//! Lab: how well does the sparse LU of an old step's PPE matrix precondition a later one?
+//!
+//! `cargo run -p fluid-solver --release --example ppe_lab -- [SPACING] [STEPS]`
+
+use faer::linalg::solvers::Solve;
+use faer::sparse::{SparseColMat, SymbolicSparseColMat};
+use fluid_solver::pressure::SparseMatrix;
+use fluid_solver::setup;
+use protocol::StepInfo;
+use protocol::scene::Scene;
+use std::path::Path;
+use std::time::Instant;
+
+fn lu_of(m: &SparseMatrix) -> faer::sparse::linalg::solvers::Lu<usize, f64> {
+    let n = m.size();
+    let symbolic =
+        SymbolicSparseColMat::new_checked(n, n, m.row_offsets.clone(), None, m.columns.clone());
+    SparseColMat::new(symbolic, m.values.clone())
+        .sp_lu()
+        .expect("lu")
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|a| a * a).sum::<f64>().sqrt()
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    let spacing: f64 = args.get(1).map_or(Ok(0.01), |s| s.parse())?;
+    let steps: u64 = args.get(2).map_or(Ok(20), |s| s.parse())?;
+    let dt = 5.0e-4 * spacing / 0.01;
+    let overrides = vec![
+        format!("scene.spacing={spacing}"),
+        format!("time.step={dt}"),
+    ];
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/plate.toml");
+    let scene = Scene::load(&path, &overrides)?;
+    let mut solver = setup::solver::<2>(&scene, None)?;
+    let count = solver.particles.fictitious_count();
+    let mut forces = vec![0.0; 2 * count];
+    let start = solver.particles.fictitious_start();
+    let positions = solver.particles.position[start * 2..].to_vec();
+    let volumes = solver.particles.volume[start..].to_vec();
+    let mut matrices = Vec::new();
+    for n in 1..=steps {
+        let w = 1e-2 * (0.3 * n as f64).sin();
+        let v: Vec<f64> = (0..2 * count)
+            .map(|k| if k % 2 == 1 { w } else { 0.0 })
+            .collect();
+        let info = StepInfo {
+            step: n,
+            iteration: 0,
+            time: n as f64 * dt,
+            dt,
+        };
+        solver.iterate(&info, &v, &mut forces)?;
+        matrices.push(solver.pressure_matrix().expect("matrix").clone());
+        solver.accept(&info, &v, &positions, &volumes)?;
+    }
+    let a0 = &matrices[0];
+    let n = a0.size();
+    println!("n = {n}, nnz = {}", a0.values.len());
+    let t = Instant::now();
+    let lu = lu_of(a0);
+    println!("sp_lu: {:.1} ms", 1e3 * t.elapsed().as_secs_f64());
+    let mut x = vec![1.0; n];
+    let t = Instant::now();
+    for _ in 0..10 {
+        lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(&mut x, n, 1));
+    }
+    println!("LU solve: {:.2} ms", 1e2 * t.elapsed().as_secs_f64());
+    let mut y = vec![0.0; n];
+    let t = Instant::now();
+    for _ in 0..100 {
+        a0.multiply(&x, &mut y);
+    }
+    println!("matvec: {:.3} ms", 10.0 * t.elapsed().as_secs_f64());
+    // Richardson with the lagged LU: contraction factor per sweep.
+    let p: Vec<f64> = (0..n).map(|i| 1.0 + (i as f64 * 0.37).sin()).collect();
+    for (k, a) in matrices.iter().enumerate().skip(1) {
+        let same = a.columns == a0.columns;
+        let mut b = vec![0.0; n];
+        a.multiply(&p, &mut b);
+        let bn = norm(&b);
+        let mut x = vec![0.0; n];
+        let mut r = b.clone();
+        let mut rates = Vec::new();
+        let mut last = 1.0;
+        for _ in 0..6 {
+            let mut z = r.clone();
+            lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(&mut z, n, 1));
+            x.iter_mut().zip(&z).for_each(|(x, z)| *x += z);
+            a.multiply(&x, &mut r);
+            r.iter_mut().zip(&b).for_each(|(r, b)| *r = b - *r);
+            let res = norm(&r) / bn;
+            rates.push(res / last);
+            last = res;
+        }
+        println!(
+            "step {}: same pattern {same}, Richardson residual {last:.2e}, rates {:?}",
+            k + 1,
+            rates.iter().map(|r| format!("{r:.1e}")).collect::<Vec<_>>()
+        );
+    }
+    Ok(())
+}
