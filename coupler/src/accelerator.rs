@@ -8,7 +8,7 @@ pub trait Accelerator: Send {
     /// Called before the first iteration of every time step.
     fn start_step(&mut self);
     /// Writes u^{l+1} into `next` from u^l (`current`) and r^{l+1} (`residual`); returns the
-    /// relaxation factor used (1 for plain Gauss–Seidel).
+    /// relaxation factor used (1 for plain Gauss–Seidel, NaN for a quasi-Newton update).
     fn update(&mut self, current: &[f64], residual: &[f64], next: &mut [f64]) -> f64;
     /// Number of times the factor was clamped to its bound so far.
     fn clamped(&self) -> u64 {
@@ -34,6 +34,17 @@ pub fn build(config: &AcceleratorConfig) -> Box<dyn Accelerator> {
             bound,
             reuse_last_step,
         } => Box::new(Aitken::new(*initial, *bound, *reuse_last_step)),
+        AcceleratorConfig::IqnIls {
+            initial,
+            reuse_steps,
+            filter,
+            max_columns,
+        } => Box::new(IqnIls::new(
+            *initial,
+            *reuse_steps as usize,
+            *filter,
+            *max_columns as usize,
+        )),
     }
 }
 
@@ -141,6 +152,139 @@ impl Accelerator for Aitken {
     }
 }
 
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// One column pair of the quasi-Newton model: a change of residual and the change of output
+/// that came with it.
+#[derive(Debug, Clone)]
+struct Column {
+    residual: Vec<f64>,
+    output: Vec<f64>,
+}
+
+/// IQN-ILS: u^{l+1} = ũ^l + W α, α = argmin ‖V α + r^l‖ (V: residual differences, W: output
+/// differences), solved by modified Gram–Schmidt with a filter that drops near-dependent
+/// columns; the columns of the last `reuse_steps` steps are kept.
+#[derive(Debug, Clone)]
+pub struct IqnIls {
+    initial: f64,
+    reuse_steps: usize,
+    filter: f64,
+    max_columns: usize,
+    /// Columns of this step, oldest first.
+    current: Vec<Column>,
+    /// Columns of earlier steps, the newest step first.
+    history: Vec<Vec<Column>>,
+    /// Residual and output of the previous iteration of this step.
+    previous: Option<(Vec<f64>, Vec<f64>)>,
+    /// Columns dropped by the filter so far.
+    filtered: u64,
+}
+
+impl IqnIls {
+    pub fn new(initial: f64, reuse_steps: usize, filter: f64, max_columns: usize) -> Self {
+        Self {
+            initial,
+            reuse_steps,
+            filter,
+            max_columns,
+            current: Vec::new(),
+            history: Vec::new(),
+            previous: None,
+            filtered: 0,
+        }
+    }
+
+    /// Columns filtered out as nearly dependent so far.
+    pub fn filtered(&self) -> u64 {
+        self.filtered
+    }
+}
+
+impl Accelerator for IqnIls {
+    fn start_step(&mut self) {
+        let finished = std::mem::take(&mut self.current);
+        if self.reuse_steps > 0 && !finished.is_empty() {
+            self.history.insert(0, finished);
+            self.history.truncate(self.reuse_steps);
+        }
+        self.previous = None;
+    }
+
+    fn update(&mut self, current: &[f64], residual: &[f64], next: &mut [f64]) -> f64 {
+        let output: Vec<f64> = current.iter().zip(residual).map(|(u, r)| u + r).collect();
+        if let Some((r_old, out_old)) = self.previous.take() {
+            self.current.push(Column {
+                residual: residual.iter().zip(&r_old).map(|(a, b)| a - b).collect(),
+                output: output.iter().zip(&out_old).map(|(a, b)| a - b).collect(),
+            });
+        }
+        self.previous = Some((residual.to_vec(), output.clone()));
+
+        // Newest first: this step's columns, then those of earlier steps.
+        let columns: Vec<&Column> = self
+            .current
+            .iter()
+            .rev()
+            .chain(self.history.iter().flatten())
+            .take(self.max_columns)
+            .collect();
+        // Modified Gram–Schmidt of V with the filter: V_kept = Q R.
+        let mut q: Vec<Vec<f64>> = Vec::new();
+        // r[j][i]: the coefficient of q_i in kept column j (i ≤ j).
+        let mut r: Vec<Vec<f64>> = Vec::new();
+        let mut kept: Vec<&Column> = Vec::new();
+        for column in columns {
+            let mut w = column.residual.clone();
+            let original = dot(&w, &w).sqrt();
+            let mut coefficients = Vec::with_capacity(q.len() + 1);
+            for qi in &q {
+                let c = dot(qi, &w);
+                w.iter_mut().zip(qi).for_each(|(x, y)| *x -= c * y);
+                coefficients.push(c);
+            }
+            let norm = dot(&w, &w).sqrt();
+            if original == 0.0 || norm < self.filter * original {
+                self.filtered += 1;
+                continue;
+            }
+            w.iter_mut().for_each(|x| *x /= norm);
+            coefficients.push(norm);
+            q.push(w);
+            r.push(coefficients);
+            kept.push(column);
+        }
+        if kept.is_empty() {
+            relax(current, residual, self.initial, next);
+            return self.initial;
+        }
+        // R α = Qᵀ(−r) by back substitution.
+        let k = kept.len();
+        let rhs: Vec<f64> = q.iter().map(|qi| -dot(qi, residual)).collect();
+        let mut alpha = vec![0.0; k];
+        for i in (0..k).rev() {
+            let mut s = rhs[i];
+            for j in i + 1..k {
+                s -= r[j][i] * alpha[j];
+            }
+            alpha[i] = s / r[i][i];
+        }
+        next.copy_from_slice(&output);
+        for (a, column) in alpha.iter().zip(kept) {
+            next.iter_mut()
+                .zip(&column.output)
+                .for_each(|(x, w)| *x += a * w);
+        }
+        f64::NAN
+    }
+
+    fn name(&self) -> &'static str {
+        "iqn-ils"
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -208,6 +352,56 @@ mod tests {
             200,
         ));
         assert!(aitken < constant, "aitken {aitken} vs constant {constant}");
+    }
+
+    fn iterations_to(norms: &[f64], epsilon: f64) -> usize {
+        1 + norms
+            .iter()
+            .position(|x| x / norms[0] < epsilon)
+            .expect("converges")
+    }
+
+    #[test]
+    fn iqn_ils_solves_a_problem_with_three_distinct_added_masses_in_few_iterations() {
+        // Three distinct eigenvalues: after three differences the least-squares model is the
+        // exact inverse on the residual's Krylov space, so the residual vanishes.
+        let mu: Vec<f64> = (0..30).map(|i| [2.0, 5.0, 8.0][i % 3]).collect();
+        let a: Vec<f64> = (0..30).map(|i| 1.0 + 0.1 * i as f64).collect();
+        let mut iqn = IqnIls::new(0.1, 0, 1e-10, 100);
+        let n = residuals(&mut iqn, &a, &mu, 6);
+        assert!(n[4] / n[0] < 1e-10, "{n:?}");
+        let aitken = residuals(&mut Aitken::new(0.1, 2.0, false), &a, &mu, 200);
+        assert!(iterations_to(&n, 1e-3) < iterations_to(&aitken, 1e-3));
+    }
+
+    #[test]
+    fn iqn_ils_reusing_the_last_step_starts_converged_on_a_linear_problem() {
+        let mu: Vec<f64> = (0..30).map(|i| [2.0, 5.0, 8.0][i % 3]).collect();
+        let first: Vec<f64> = (0..30).map(|i| 1.0 + 0.1 * i as f64).collect();
+        // A load pattern of the same shape (as between consecutive time steps): the residual
+        // lies in the space the first step's differences spanned.
+        let second: Vec<f64> = first.iter().map(|a| -3.0 * a).collect();
+        let mut reuse = IqnIls::new(0.1, 1, 1e-10, 100);
+        residuals(&mut reuse, &first, &mu, 6);
+        // The next step's first update already uses the inverse learnt in the first.
+        let n = residuals(&mut reuse, &second, &mu, 3);
+        assert!(n[1] / n[0] < 1e-8, "{n:?}");
+        let mut fresh = IqnIls::new(0.1, 0, 1e-10, 100);
+        residuals(&mut fresh, &first, &mu, 6);
+        let m = residuals(&mut fresh, &second, &mu, 3);
+        assert!(m[1] / m[0] > 0.1, "{m:?}");
+    }
+
+    #[test]
+    fn iqn_ils_filters_dependent_columns() {
+        // With one added mass every residual difference is parallel to the first: reused
+        // columns repeat it and must be dropped; every step still converges in two updates.
+        let mut iqn = IqnIls::new(0.1, 3, 1e-8, 100);
+        for _ in 0..3 {
+            let n = residuals(&mut iqn, &[1.0, 2.0], &[5.0, 5.0], 4);
+            assert!(n[2] / n[0] < 1e-10, "{n:?}");
+        }
+        assert!(iqn.filtered() > 0);
     }
 
     #[test]

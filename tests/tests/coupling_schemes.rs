@@ -320,3 +320,39 @@ fn aitken_needs_fewer_iterations_than_a_safe_constant_on_a_spread_of_added_masse
         "a spread spectrum needs more than the 3 iterations of one μ (got {a})"
     );
 }
+
+/// On a spread of 100 distinct added-mass ratios (1 + μ from 3 to 9) IQN-ILS without reuse is
+/// about as fast as Aitken (measured 8.9 against 8.0 iterations per step): for a linear
+/// problem it is GMRES on a well-conditioned operator, which Aitken's secant step already
+/// handles well. Reusing the columns of past steps is what pays, since the inverse Jacobian
+/// barely changes from step to step (measured 4.7). The bound of 10 leaves one iteration of
+/// margin over the measured maximum.
+#[test]
+fn iqn_ils_converges_and_reusing_past_steps_cuts_the_iterations() {
+    let spread = ["--added-mass-min", "2", "--added-mass-max", "8"];
+    let aitken = ModelRun::new(&[]).fluid(&spread).run("iqn-aitken");
+    let iqn = ModelRun::new(&["coupling.accelerator.kind=\"iqn-ils\""])
+        .fluid(&spread)
+        .run("iqn");
+    let reuse = ModelRun::new(&[
+        "coupling.accelerator.kind=\"iqn-ils\"",
+        "coupling.accelerator.reuse_steps=2",
+    ])
+    .fluid(&spread)
+    .run("iqn-reuse");
+    let mean = |run: &fsi_tests::harness::Finished| {
+        assert!(run.all_succeeded(), "{}", run.logs());
+        let steps = run.steps();
+        assert_eq!(steps.len(), STEPS);
+        assert!(ints(&steps, "converged").iter().all(|&c| c == 1));
+        let n = ints(&steps, "iterations");
+        n.iter().sum::<u32>() as f64 / n.len() as f64
+    };
+    let (a, q, r) = (mean(&aitken), mean(&iqn), mean(&reuse));
+    let max_iqn = ints(&iqn.steps(), "iterations").into_iter().max().unwrap();
+    assert!(max_iqn <= 10, "IQN-ILS took {max_iqn} iterations in a step");
+    assert!(
+        r < 0.7 * a && r < 0.7 * q,
+        "IQN-ILS reusing 2 steps {r}, without {q}, Aitken {a}"
+    );
+}

@@ -45,6 +45,32 @@ pub enum Accelerator {
         #[serde(default)]
         reuse_last_step: bool,
     },
+    /// Interface quasi-Newton with an inverse Jacobian from least squares (IQN-ILS,
+    /// Degroote et al. 2009): the next iterate is ũ + W α with α = argmin ‖V α + r‖, V and W
+    /// the differences of residuals and of outputs over the iterations of this step (and of
+    /// the last `reuse_steps` steps).
+    IqnIls {
+        /// Relaxation of the very first iteration, before any difference exists (default 0.1).
+        #[serde(default = "default_initial_omega")]
+        initial: f64,
+        /// Steps whose columns are kept for the following steps (default 0).
+        #[serde(default)]
+        reuse_steps: u32,
+        /// A column is dropped when orthogonalising it leaves less than this fraction of its
+        /// norm (QR filter; default 1e-8).
+        #[serde(default = "default_filter")]
+        filter: f64,
+        /// At most this many columns, newest first (default 100).
+        #[serde(default = "default_max_columns")]
+        max_columns: u32,
+    },
+}
+
+fn default_filter() -> f64 {
+    1e-8
+}
+fn default_max_columns() -> u32 {
+    100
 }
 
 fn default_initial_omega() -> f64 {
@@ -206,6 +232,27 @@ impl Coupling {
             Accelerator::None => {}
             Accelerator::Constant { omega } => {
                 check.within("coupling.accelerator.omega", *omega, 1e-6, 2.0)?
+            }
+            Accelerator::IqnIls {
+                initial,
+                reuse_steps,
+                filter,
+                max_columns,
+            } => {
+                check.within("coupling.accelerator.initial", *initial, 1e-6, 2.0)?;
+                check.within_int(
+                    "coupling.accelerator.reuse_steps",
+                    (*reuse_steps).into(),
+                    0,
+                    100,
+                )?;
+                check.within("coupling.accelerator.filter", *filter, 1e-16, 0.5)?;
+                check.within_int(
+                    "coupling.accelerator.max_columns",
+                    (*max_columns).into(),
+                    1,
+                    10_000,
+                )?;
             }
             Accelerator::Aitken { initial, bound, .. } => {
                 check.within("coupling.accelerator.initial", *initial, 1e-6, 2.0)?;
