@@ -20,6 +20,20 @@ fn lu_of(m: &SparseMatrix) -> faer::sparse::linalg::solvers::Lu<usize, f64> {
         .expect("lu")
 }
 
+fn lu32_of(m: &SparseMatrix) -> faer::sparse::linalg::solvers::Lu<u32, f32> {
+    let n = m.size();
+    let symbolic = SymbolicSparseColMat::new_checked(
+        n,
+        n,
+        m.row_offsets.iter().map(|&v| v as u32).collect(),
+        None,
+        m.columns.iter().map(|&v| v as u32).collect(),
+    );
+    SparseColMat::new(symbolic, m.values.iter().map(|&v| v as f32).collect())
+        .sp_lu()
+        .expect("lu")
+}
+
 fn norm(v: &[f64]) -> f64 {
     v.iter().map(|a| a * a).sum::<f64>().sqrt()
 }
@@ -75,9 +89,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         a0.multiply(&x, &mut y);
     }
     println!("matvec: {:.3} ms", 10.0 * t.elapsed().as_secs_f64());
+    let t = Instant::now();
+    let lu32 = lu32_of(a0);
+    println!("sp_lu f32/u32: {:.1} ms", 1e3 * t.elapsed().as_secs_f64());
+    let mut x32 = vec![1.0f32; n];
+    let t = Instant::now();
+    for _ in 0..10 {
+        lu32.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(&mut x32, n, 1));
+    }
+    println!("LU f32 solve: {:.2} ms", 1e2 * t.elapsed().as_secs_f64());
+    let apply32 = |z: &mut Vec<f64>| {
+        let mut w: Vec<f32> = z.iter().map(|&v| v as f32).collect();
+        lu32.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(&mut w, n, 1));
+        z.iter_mut().zip(&w).for_each(|(z, w)| *z = f64::from(*w));
+    };
     // Richardson with the lagged LU: contraction factor per sweep.
     let p: Vec<f64> = (0..n).map(|i| 1.0 + (i as f64 * 0.37).sin()).collect();
-    for (k, a) in matrices.iter().enumerate().skip(1) {
+    for single in [false, true] {
+    println!("f32 LU: {single}");
+    for (k, a) in matrices.iter().enumerate().skip(1).step_by(4) {
         let same = a.columns == a0.columns;
         let mut b = vec![0.0; n];
         a.multiply(&p, &mut b);
@@ -88,7 +118,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut last = 1.0;
         for _ in 0..6 {
             let mut z = r.clone();
-            lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(&mut z, n, 1));
+            if single {
+                apply32(&mut z);
+            } else {
+                lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(&mut z, n, 1));
+            }
             x.iter_mut().zip(&z).for_each(|(x, z)| *x += z);
             a.multiply(&x, &mut r);
             r.iter_mut().zip(&b).for_each(|(r, b)| *r = b - *r);
@@ -101,6 +135,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             k + 1,
             rates.iter().map(|r| format!("{r:.1e}")).collect::<Vec<_>>()
         );
+    }
     }
     Ok(())
 }

@@ -14,7 +14,13 @@
 //!   A solve then costs 1–3 LU solves instead of ~20 ILU(0) BiCGSTAB iterations, and the
 //!   LU is rebuilt only when a step needed more than `fluid.pressure_refactor_iterations`
 //!   GMRES iterations in one solve, after `fluid.pressure_refactor_steps` steps, when the
-//!   number of unknowns changes, or when a solve with the stale LU fails.
+//!   number of unknowns changes, or when a solve with the stale LU fails. The factors are
+//!   single precision by default (`fluid.pressure_lu_single_precision`): the triangular
+//!   solves are memory-bound and twice as fast, and the lag, not the precision, limits
+//!   the preconditioner's quality.
+//!
+//! Every solve starts from the [`Recycler`] guess: the minimal-residual combination of
+//! the step's earlier solutions and the last steps' (re-imaged with this step's matrix).
 
 use crate::error::FluidError;
 use faer::linalg::solvers::Solve;
@@ -230,6 +236,146 @@ impl Preconditioner {
     }
 }
 
+/// First guesses from earlier solutions: an orthonormal basis q_k of images A y_k of
+/// earlier solutions y_k, so that x₀ = Σ_k (q_k · b) y_k minimises ‖b − A x‖ over their
+/// span. Built at the start of a step from the last steps' solutions re-imaged with the
+/// new matrix (the PPE solutions of consecutive steps and coupling iterations live close
+/// to a low-dimensional space: hydrostatic part plus the added-mass responses to the
+/// plate's few modes), then grown by every solve of the step (A p = b exactly).
+#[derive(Debug, Default)]
+pub struct Recycler {
+    /// (q_k, y_k) with A y_k = q_k and q orthonormal.
+    pairs: Vec<(Vec<f64>, Vec<f64>)>,
+}
+
+impl Recycler {
+    /// A basis from earlier `solutions` (any step), imaged with `matrix`.
+    pub fn new(matrix: &SparseMatrix, solutions: &[Vec<f64>]) -> Self {
+        let mut recycler = Self::default();
+        let n = matrix.size();
+        for y in solutions.iter().filter(|y| y.len() == n) {
+            let mut q = vec![0.0; n];
+            matrix.multiply(y, &mut q);
+            recycler.add(q, y.clone());
+        }
+        recycler
+    }
+
+    /// Adds a pair with A y = q, orthogonalised against the basis by classical Gram–Schmidt
+    /// applied twice (one fused pass over the basis each); dropped if dependent.
+    pub fn add(&mut self, mut q: Vec<f64>, mut y: Vec<f64>) {
+        let original = norm(&q);
+        if original == 0.0 || !original.is_finite() {
+            return;
+        }
+        for _ in 0..2 {
+            let c = self.coefficients(&q);
+            self.subtract(&c, &mut q, Some(&mut y));
+        }
+        let length = norm(&q);
+        if length <= 1e-10 * original {
+            return;
+        }
+        q.par_iter_mut()
+            .zip(y.par_iter_mut())
+            .with_min_len(RECYCLER_CHUNK)
+            .for_each(|(q, y)| {
+                *q /= length;
+                *y /= length;
+            });
+        self.pairs.push((q, y));
+    }
+
+    /// c_k = q_k · b for every basis vector, in one pass over the rows.
+    fn coefficients(&self, b: &[f64]) -> Vec<f64> {
+        let m = self.pairs.len();
+        let pairs = &self.pairs;
+        b.par_chunks(RECYCLER_CHUNK)
+            .enumerate()
+            .map(|(chunk, b)| {
+                let offset = chunk * RECYCLER_CHUNK;
+                pairs
+                    .iter()
+                    .map(|(q, _)| {
+                        q[offset..offset + b.len()]
+                            .iter()
+                            .zip(b)
+                            .map(|(q, b)| q * b)
+                            .sum::<f64>()
+                    })
+                    .collect::<Vec<f64>>()
+            })
+            .reduce(
+                || vec![0.0; m],
+                |mut a, b| {
+                    a.iter_mut().zip(&b).for_each(|(a, b)| *a += b);
+                    a
+                },
+            )
+    }
+
+    /// q −= Σ c_k q_k and y −= Σ c_k y_k (or, with `y = None`, only q), one pass.
+    fn subtract(&self, c: &[f64], q: &mut [f64], y: Option<&mut [f64]>) {
+        let pairs = &self.pairs;
+        q.par_chunks_mut(RECYCLER_CHUNK)
+            .enumerate()
+            .for_each(|(chunk, q)| {
+                let offset = chunk * RECYCLER_CHUNK;
+                for ((qk, _), c) in pairs.iter().zip(c) {
+                    for (q, qk) in q.iter_mut().zip(&qk[offset..]) {
+                        *q -= c * qk;
+                    }
+                }
+            });
+        if let Some(y) = y {
+            y.par_chunks_mut(RECYCLER_CHUNK)
+                .enumerate()
+                .for_each(|(chunk, y)| {
+                    let offset = chunk * RECYCLER_CHUNK;
+                    for ((_, yk), c) in pairs.iter().zip(c) {
+                        for (y, yk) in y.iter_mut().zip(&yk[offset..]) {
+                            *y -= c * yk;
+                        }
+                    }
+                });
+        }
+    }
+
+    /// The minimal-residual guess for `b` over the basis (`None` if empty).
+    pub fn guess(&self, b: &[f64]) -> Option<Vec<f64>> {
+        if self.pairs.is_empty() {
+            return None;
+        }
+        let coefficients = self.coefficients(b);
+        let pairs = &self.pairs;
+        let mut x = vec![0.0; b.len()];
+        x.par_chunks_mut(RECYCLER_CHUNK)
+            .enumerate()
+            .for_each(|(chunk, x)| {
+                let offset = chunk * RECYCLER_CHUNK;
+                for ((_, yk), c) in pairs.iter().zip(&coefficients) {
+                    for (x, yk) in x.iter_mut().zip(&yk[offset..]) {
+                        *x += c * yk;
+                    }
+                }
+            });
+        Some(x)
+    }
+
+    /// Size of the basis.
+    pub fn len(&self) -> usize {
+        self.pairs.len()
+    }
+
+    /// Whether the basis is empty.
+    pub fn is_empty(&self) -> bool {
+        self.pairs.is_empty()
+    }
+}
+
+/// Rows per parallel chunk of the recycler's fused passes.
+const RECYCLER_CHUNK: usize = 4096;
+
 /// Where a solve ended.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct SolveReport {
@@ -252,12 +398,14 @@ pub struct SolverOptions {
     pub refactor_iterations: usize,
     /// `LaggedLu`: refactorise at the latest after this many steps.
     pub refactor_steps: u64,
+    /// `LaggedLu`: factorise in single precision.
+    pub single_precision: bool,
 }
 
 /// The sparse LU of an earlier step's PPE matrix, kept across steps as a preconditioner.
 #[derive(Debug)]
 pub struct LaggedLu {
-    lu: faer::sparse::linalg::solvers::Lu<usize, f64>,
+    factors: LuFactors,
     /// Step whose matrix was factorised.
     built: u64,
     /// Unknowns of that matrix.
@@ -266,12 +414,45 @@ pub struct LaggedLu {
     worst: usize,
 }
 
+/// The factors of a [`LaggedLu`].
+#[derive(Debug)]
+enum LuFactors {
+    /// f32 values, u32 indices: half the memory traffic of a triangular solve (the solve is
+    /// memory-bound) at no cost in preconditioning quality, which the lag limits to ~1e-4
+    /// anyway. GMRES keeps the preconditioned directions (flexible form) and works in f64.
+    Single(faer::sparse::linalg::solvers::Lu<u32, f32>),
+    /// f64 values.
+    Double(faer::sparse::linalg::solvers::Lu<usize, f64>),
+}
+
 impl LaggedLu {
-    fn factorise(matrix: &SparseMatrix, step: u64) -> Result<Self, FluidError> {
+    fn factorise(matrix: &SparseMatrix, step: u64, single: bool) -> Result<Self, FluidError> {
+        let n = matrix.size();
+        let fail = |reason: String| FluidError::Factorisation {
+            step,
+            unknowns: n,
+            reason,
+        };
+        let factors = if single && u32::try_from(matrix.values.len()).is_ok() {
+            let symbolic = SymbolicSparseColMat::new_checked(
+                n,
+                n,
+                matrix.row_offsets.iter().map(|&v| v as u32).collect(),
+                None,
+                matrix.columns.iter().map(|&v| v as u32).collect(),
+            );
+            let values = matrix.values.iter().map(|&v| v as f32).collect();
+            let lu = SparseColMat::new(symbolic, values)
+                .sp_lu()
+                .map_err(|e| fail(format!("{e:?}")))?;
+            LuFactors::Single(lu)
+        } else {
+            LuFactors::Double(sparse_lu(matrix, step)?)
+        };
         Ok(Self {
-            lu: sparse_lu(matrix, step)?,
+            factors,
             built: step,
-            size: matrix.size(),
+            size: n,
             worst: 0,
         })
     }
@@ -279,8 +460,17 @@ impl LaggedLu {
     /// z = (LU)⁻¹ z.
     fn apply(&self, z: &mut [f64]) {
         let n = z.len();
-        self.lu
-            .solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(z, n, 1));
+        match &self.factors {
+            LuFactors::Single(lu) => {
+                let mut w: Vec<f32> = z.iter().map(|&v| v as f32).collect();
+                lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(
+                    &mut w, n, 1,
+                ));
+                z.iter_mut().zip(&w).for_each(|(z, w)| *z = f64::from(*w));
+            }
+            LuFactors::Double(lu) => lu
+                .solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(z, n, 1)),
+        }
     }
 }
 
@@ -298,13 +488,11 @@ fn sparse_lu(
         matrix.columns.clone(),
     );
     let transpose = SparseColMat::new(symbolic, matrix.values.clone());
-    transpose
-        .sp_lu()
-        .map_err(|e| FluidError::Factorisation {
-            step,
-            unknowns: n,
-            reason: format!("{e:?}"),
-        })
+    transpose.sp_lu().map_err(|e| FluidError::Factorisation {
+        step,
+        unknowns: n,
+        reason: format!("{e:?}"),
+    })
 }
 
 /// The per-step prepared solver: factorisation or preconditioner of the step's matrix.
@@ -380,7 +568,7 @@ impl PreparedSolver {
                 };
                 let lu = match reusable {
                     Some(lu) => lu,
-                    None => Box::new(LaggedLu::factorise(matrix, step)?),
+                    None => Box::new(LaggedLu::factorise(matrix, step, options.single_precision)?),
                 };
                 Ok(Self::LaggedLu { lu, options })
             }
@@ -447,7 +635,7 @@ impl PreparedSolver {
                     Ok(report) => report,
                     Err(_) if lu.built != context.step => {
                         // The stale LU no longer serves: factorise this step's matrix, retry.
-                        **lu = LaggedLu::factorise(matrix, context.step)?;
+                        **lu = LaggedLu::factorise(matrix, context.step, options.single_precision)?;
                         x.copy_from_slice(&guess);
                         gmres(matrix, lu, rhs, x, options, context)?
                     }
@@ -513,12 +701,22 @@ fn gmres(
     let mut iterations = 0;
     let mut basis: Vec<Vec<f64>> = Vec::new();
     let mut directions: Vec<Vec<f64>> = Vec::new();
+    let mut initial = None;
     loop {
         a.multiply(x, &mut r);
         r.par_iter_mut().zip(b).for_each(|(r, b)| *r = b - *r);
         let beta = norm(&r);
         let residual = beta / b_norm;
+        let initial = *initial.get_or_insert(residual);
         if residual <= tolerance {
+            tracing::debug!(
+                step = context.step,
+                iteration = context.iteration,
+                initial,
+                residual,
+                iterations,
+                "GMRES with lagged LU converged"
+            );
             return Ok(SolveReport {
                 iterations,
                 residual,
@@ -719,6 +917,7 @@ mod tests {
             max_iterations: 500,
             refactor_iterations: 4,
             refactor_steps: 200,
+            single_precision: false,
         }
     }
 
@@ -799,14 +998,19 @@ mod tests {
             step: 1,
             iteration: 0,
         };
-        for kind in [
-            PressureSolverKind::Lu,
-            PressureSolverKind::Bicgstab,
-            PressureSolverKind::LaggedLu,
+        for (kind, single_precision) in [
+            (PressureSolverKind::Lu, false),
+            (PressureSolverKind::Bicgstab, false),
+            (PressureSolverKind::LaggedLu, false),
+            (PressureSolverKind::LaggedLu, true),
         ] {
             let aggregates = Some(((0..n).map(|i| (i / 20) as u32).collect(), n / 20));
+            let options = SolverOptions {
+                single_precision,
+                ..options(kind)
+            };
             let mut solver =
-                PreparedSolver::prepare(&a, options(kind), 1, aggregates, None).expect("prepares");
+                PreparedSolver::prepare(&a, options, 1, aggregates, None).expect("prepares");
             let mut x = vec![0.0; n];
             solver.solve(&a, &b, &mut x, context).expect("solves");
             let error = x

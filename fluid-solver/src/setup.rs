@@ -29,6 +29,8 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
         pressure_max_iterations: fluid.pressure_max_iterations as usize,
         pressure_refactor_iterations: fluid.pressure_refactor_iterations as usize,
         pressure_refactor_steps: fluid.pressure_refactor_steps,
+        pressure_recycled_solutions: fluid.pressure_recycled_solutions as usize,
+        pressure_lu_single_precision: fluid.pressure_lu_single_precision,
     };
     let stages = Stages {
         gravity: fluid.has(Effect::Gravity).then(|| Gravity {

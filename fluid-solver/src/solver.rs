@@ -16,7 +16,9 @@ use crate::kernel::Kernel;
 use crate::neighbours::Neighbours;
 use crate::operators::{Operators, Order, Stencil};
 use crate::particles::{Kind, Particles};
-use crate::pressure::{PreparedSolver, SolveContext, SolverOptions, SolveReport, SparseMatrix};
+use crate::pressure::{
+    PreparedSolver, Recycler, SolveContext, SolveReport, SolverOptions, SparseMatrix,
+};
 use crate::stages::{BodyFrame, BodyRow, Stages};
 use crate::timing::{Stage, Timing};
 use protocol::scene::fluid::PressureSolverKind;
@@ -48,6 +50,10 @@ pub struct Settings {
     pub pressure_refactor_iterations: usize,
     /// `lagged-lu`: refactorise at the latest after this many steps.
     pub pressure_refactor_steps: u64,
+    /// Recent PPE solutions kept across steps for the first guesses.
+    pub pressure_recycled_solutions: usize,
+    /// `lagged-lu`: factorise in single precision.
+    pub pressure_lu_single_precision: bool,
 }
 
 /// Everything that depends on the step-start positions xⁿ only, built on the first
@@ -73,9 +79,9 @@ struct StepFrame<const D: usize> {
     /// Fictitious velocities of the last iteration.
     body_velocity: Vec<f64>,
     iterations: u32,
-    /// (right-hand side, solution) pairs of this step's solves: the first guess of a later
-    /// iteration is their least-squares combination (the matrix is the same all step).
-    history: Vec<(Vec<f64>, Vec<f64>)>,
+    /// First guesses: the minimal-residual combination of recent solutions (this step's
+    /// and the last steps', re-imaged with this step's matrix).
+    recycler: Recycler,
 }
 
 /// The fluid solver: particles, stages and the current step's frozen data.
@@ -102,6 +108,9 @@ pub struct FluidSolver<const D: usize> {
     /// The last accepted step's PPE solver, offered to the next step for reuse (lagged LU).
     #[serde(skip)]
     previous_solver: Option<PreparedSolver>,
+    /// The last `settings.pressure_recycled_solutions` PPE solutions, oldest first.
+    #[serde(skip)]
+    recent_solutions: std::collections::VecDeque<Vec<f64>>,
 }
 
 impl<const D: usize> FluidSolver<D> {
@@ -119,6 +128,7 @@ impl<const D: usize> FluidSolver<D> {
             last_solve: SolveReport::default(),
             frame: None,
             previous_solver: None,
+            recent_solutions: std::collections::VecDeque::new(),
         }
     }
 
@@ -297,9 +307,12 @@ impl<const D: usize> FluidSolver<D> {
             max_iterations: s.pressure_max_iterations,
             refactor_iterations: s.pressure_refactor_iterations,
             refactor_steps: s.pressure_refactor_steps,
+            single_precision: s.pressure_lu_single_precision,
         };
         let previous = self.previous_solver.take();
         let solver = PreparedSolver::prepare(&matrix, options, step, aggregates, previous)?;
+        self.recent_solutions.make_contiguous();
+        let recycler = Recycler::new(&matrix, self.recent_solutions.as_slices().0);
         self.timing.stop(Stage::PressureFactorisation, timer);
 
         let (nf, start) = (
@@ -323,7 +336,7 @@ impl<const D: usize> FluidSolver<D> {
             pressure,
             body_velocity: Vec::new(),
             iterations: 0,
-            history: Vec::new(),
+            recycler,
         })
     }
 
@@ -616,16 +629,20 @@ impl<const D: usize> FluidSolver<D> {
         self.timing.stop(Stage::PressureAssembly, timer);
 
         let timer = self.timing.start();
-        if let Some(guess) = recycled_guess(&frame.history, &rhs) {
+        if let Some(guess) = frame.recycler.guess(&rhs) {
             frame.pressure = guess;
         }
         let report = frame
             .solver
             .solve(&frame.matrix, &rhs, &mut frame.pressure, context)?; // eq. 19
-        if frame.history.len() == HISTORY {
-            frame.history.remove(0);
+        frame.recycler.add(rhs, frame.pressure.clone());
+        let keep = self.settings.pressure_recycled_solutions;
+        while self.recent_solutions.len() >= keep.max(1) {
+            self.recent_solutions.pop_front();
         }
-        frame.history.push((rhs, frame.pressure.clone()));
+        if keep > 0 {
+            self.recent_solutions.push_back(frame.pressure.clone());
+        }
         check_finite(&frame.pressure, info.step, info.iteration, "pressure", 1)?;
         self.last_solve = report;
         self.timing.add_krylov(report.iterations);
@@ -731,75 +748,6 @@ impl<const D: usize> FluidSolver<D> {
     pub fn free_surface(&self) -> &[bool] {
         self.frame.as_ref().map_or(&[], |f| &f.free_surface)
     }
-}
-
-/// Solves kept for the first guess of later coupling iterations.
-const HISTORY: usize = 8;
-
-/// x₀ = Σ_k c_k p_k with c minimising ‖b − Σ_k c_k b_k‖ over the step's earlier solves
-/// (A p_k = b_k). Never worse than restarting from the last solution when the coupling
-/// iterates move in a low-dimensional subspace, as Aitken's do.
-fn recycled_guess(history: &[(Vec<f64>, Vec<f64>)], b: &[f64]) -> Option<Vec<f64>> {
-    let m = history.len();
-    if m < 2 {
-        return None;
-    }
-    let dot = |x: &[f64], y: &[f64]| -> f64 {
-        x.par_iter()
-            .zip(y)
-            .with_min_len(4096)
-            .map(|(a, b)| a * b)
-            .sum()
-    };
-    // Normal equations with the augmented column [G | g].
-    let mut system = vec![vec![0.0; m + 1]; m];
-    for k in 0..m {
-        for l in k..m {
-            let value = dot(&history[k].0, &history[l].0);
-            system[k][l] = value;
-            system[l][k] = value;
-        }
-        system[k][m] = dot(&history[k].0, b);
-    }
-    let scale = (0..m).map(|k| system[k][k]).fold(0.0, f64::max);
-    for (k, row) in system.iter_mut().enumerate() {
-        row[k] += 1e-12 * scale;
-    }
-    for c in 0..m {
-        let pivot = (c..m).max_by(|&x, &y| system[x][c].abs().total_cmp(&system[y][c].abs()))?;
-        system.swap(c, pivot);
-        if system[c][c].abs() <= 1e-300 {
-            return None;
-        }
-        for r in c + 1..m {
-            let f = system[r][c] / system[c][c];
-            for k in c..=m {
-                system[r][k] -= f * system[c][k];
-            }
-        }
-    }
-    let mut coefficients = vec![0.0; m];
-    for r in (0..m).rev() {
-        let tail: f64 = (r + 1..m).map(|k| system[r][k] * coefficients[k]).sum();
-        coefficients[r] = (system[r][m] - tail) / system[r][r];
-    }
-    if coefficients.iter().any(|c| !c.is_finite()) {
-        return None;
-    }
-    let n = history[0].1.len();
-    let mut guess = vec![0.0; n];
-    guess
-        .par_iter_mut()
-        .enumerate()
-        .with_min_len(4096)
-        .for_each(|(i, g)| {
-            *g = history
-                .iter()
-                .zip(&coefficients)
-                .map(|((_, p), c)| c * p[i])
-                .sum();
-        });
-    Some(guess)
 }
 
 fn check_finite(

@@ -14,7 +14,7 @@ pub enum Stage {
     Predictor,
     /// PPE matrix and right-hand sides.
     PressureAssembly,
-    /// Sparse LU factorisation or ILU(0) preconditioner.
+    /// Sparse LU factorisation or ILU(0) preconditioner, and the first-guess basis.
     PressureFactorisation,
     /// PPE solves.
     PressureSolve,

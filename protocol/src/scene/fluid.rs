@@ -144,6 +144,15 @@ pub struct Fluid {
     /// [1, 100 000]. Default 200.
     #[serde(default = "default_pressure_refactor_steps")]
     pub pressure_refactor_steps: u64,
+    /// Recent PPE solutions (of earlier steps and coupling iterations) whose span gives the
+    /// first guess of a solve, in [0, 64]; 0 keeps only the current step's. Default 8.
+    #[serde(default = "default_pressure_recycled_solutions")]
+    pub pressure_recycled_solutions: u64,
+    /// `lagged-lu` only: factorise in single precision (f32 factors; the Krylov solver and
+    /// its tolerance stay in f64). Halves the cost of a preconditioner application; the
+    /// lag, not the precision, limits its quality. Default true.
+    #[serde(default = "default_true")]
+    pub pressure_lu_single_precision: bool,
     /// A fluid particle is on the free surface when its uncorrected ∇·r falls below this
     /// fraction of the dimension (Lind et al. 2012 use 0.75). Default 0.75.
     #[serde(default = "default_free_surface_threshold")]
@@ -187,6 +196,12 @@ fn default_pressure_refactor_iterations() -> u64 {
 fn default_pressure_refactor_steps() -> u64 {
     200
 }
+fn default_pressure_recycled_solutions() -> u64 {
+    8
+}
+fn default_true() -> bool {
+    true
+}
 fn default_free_surface_threshold() -> f64 {
     0.75
 }
@@ -213,6 +228,8 @@ impl Default for Fluid {
             pressure_max_iterations: default_pressure_max_iterations(),
             pressure_refactor_iterations: default_pressure_refactor_iterations(),
             pressure_refactor_steps: default_pressure_refactor_steps(),
+            pressure_recycled_solutions: default_pressure_recycled_solutions(),
+            pressure_lu_single_precision: true,
             free_surface_threshold: default_free_surface_threshold(),
             shifting_coefficient: default_shifting_coefficient(),
             conditioning_floor: default_conditioning_floor(),
@@ -274,6 +291,12 @@ impl Fluid {
             self.pressure_refactor_steps,
             1,
             100_000,
+        )?;
+        check.within_int(
+            "fluid.pressure_recycled_solutions",
+            self.pressure_recycled_solutions,
+            0,
+            64,
         )?;
         check.within(
             "fluid.free_surface_threshold",
