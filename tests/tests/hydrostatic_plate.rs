@@ -174,12 +174,12 @@ fn iterative_coupling_converges_every_step_and_settles_on_the_static_deflection(
     );
 
     // Mean deflection vs the structure solver's static answer, which isolates the fluid's
-    // load transfer (physics notes §3). Measured −0.6 % at this resolution. 3 % is five times
-    // that, room for pressure-solver tolerance changes, and half the plate's self weight
-    // (6.3 % of the load), so a coupled load that misses the self weight, the hydrostatic head of two or more
-    // particle layers (1.25 % of H each), or applying the fluid force as a surface instead of
-    // a volume force fails. It is tighter than the 5 % at d = 10 mm on purpose: the
-    // coarse run's oscillation is damped out by the end, so its mean is sharp.
+    // load transfer (physics notes §3). Measured −0.6 % here (−0.7 % at 0.1 s). 3 % is five
+    // times that, room for pressure-solver tolerance changes, and half the plate's self
+    // weight (6.3 % of the load): a coupled load that misses the self weight, or the head of
+    // three particle layers (1.25 % of H each), fails; so does a 4 % lighter fluid (−4.3 %,
+    // checked by hand). Tighter than the 5 % at d = 10 mm on purpose: the coarse
+    // run's oscillation is damped out by the end, so its mean is sharp.
     let error = last_half / static_answer - 1.0;
     assert!(
         error.abs() < 0.03,
