@@ -106,36 +106,38 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // Richardson with the lagged LU: contraction factor per sweep.
     let p: Vec<f64> = (0..n).map(|i| 1.0 + (i as f64 * 0.37).sin()).collect();
     for single in [false, true] {
-    println!("f32 LU: {single}");
-    for (k, a) in matrices.iter().enumerate().skip(1).step_by(4) {
-        let same = a.columns == a0.columns;
-        let mut b = vec![0.0; n];
-        a.multiply(&p, &mut b);
-        let bn = norm(&b);
-        let mut x = vec![0.0; n];
-        let mut r = b.clone();
-        let mut rates = Vec::new();
-        let mut last = 1.0;
-        for _ in 0..6 {
-            let mut z = r.clone();
-            if single {
-                apply32(&mut z);
-            } else {
-                lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(&mut z, n, 1));
+        println!("f32 LU: {single}");
+        for (k, a) in matrices.iter().enumerate().skip(1).step_by(4) {
+            let same = a.columns == a0.columns;
+            let mut b = vec![0.0; n];
+            a.multiply(&p, &mut b);
+            let bn = norm(&b);
+            let mut x = vec![0.0; n];
+            let mut r = b.clone();
+            let mut rates = Vec::new();
+            let mut last = 1.0;
+            for _ in 0..6 {
+                let mut z = r.clone();
+                if single {
+                    apply32(&mut z);
+                } else {
+                    lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(
+                        &mut z, n, 1,
+                    ));
+                }
+                x.iter_mut().zip(&z).for_each(|(x, z)| *x += z);
+                a.multiply(&x, &mut r);
+                r.iter_mut().zip(&b).for_each(|(r, b)| *r = b - *r);
+                let res = norm(&r) / bn;
+                rates.push(res / last);
+                last = res;
             }
-            x.iter_mut().zip(&z).for_each(|(x, z)| *x += z);
-            a.multiply(&x, &mut r);
-            r.iter_mut().zip(&b).for_each(|(r, b)| *r = b - *r);
-            let res = norm(&r) / bn;
-            rates.push(res / last);
-            last = res;
+            println!(
+                "step {}: same pattern {same}, Richardson residual {last:.2e}, rates {:?}",
+                k + 1,
+                rates.iter().map(|r| format!("{r:.1e}")).collect::<Vec<_>>()
+            );
         }
-        println!(
-            "step {}: same pattern {same}, Richardson residual {last:.2e}, rates {:?}",
-            k + 1,
-            rates.iter().map(|r| format!("{r:.1e}")).collect::<Vec<_>>()
-        );
-    }
     }
     Ok(())
 }

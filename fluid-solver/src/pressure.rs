@@ -468,8 +468,9 @@ impl LaggedLu {
                 ));
                 z.iter_mut().zip(&w).for_each(|(z, w)| *z = f64::from(*w));
             }
-            LuFactors::Double(lu) => lu
-                .solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(z, n, 1)),
+            LuFactors::Double(lu) => {
+                lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(z, n, 1))
+            }
         }
     }
 }
@@ -957,8 +958,14 @@ mod tests {
                 step,
                 None,
                 Some(
-                    PreparedSolver::prepare(&old, options(PressureSolverKind::LaggedLu), 1, None, None)
-                        .expect("factorises"),
+                    PreparedSolver::prepare(
+                        &old,
+                        options(PressureSolverKind::LaggedLu),
+                        1,
+                        None,
+                        None,
+                    )
+                    .expect("factorises"),
                 ),
             )
             .expect("prepares");
