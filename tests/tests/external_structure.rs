@@ -44,7 +44,7 @@ const COARSE: &[&str] = &[
     "scene.spacing=0.025",
     "time.step=1.25e-3",
     "fluid.walls.0.min=[-0.1, -0.05]",
-    "fluid.walls.1.max=[1.1, 2.2]",
+    "fluid.walls.1.max=[1.1, 2.0]",
     "output.fields_every=0",
 ];
 /// Simulated time of the comparison runs (240 steps; the wet plate period is ≈ 6–12 ms).

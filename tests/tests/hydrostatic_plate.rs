@@ -23,7 +23,7 @@ const COARSE: &[&str] = &[
     "time.step=1.25e-3",
     "time.end=0.2",
     "fluid.walls.0.min=[-0.1, -0.05]",
-    "fluid.walls.1.max=[1.1, 2.2]",
+    "fluid.walls.1.max=[1.1, 2.0]",
 ];
 const STEPS: usize = 160;
 const END: f64 = 0.2;
