@@ -104,21 +104,61 @@ impl<const D: usize> Particles<D> {
     }
 }
 
-/// Lattice points at cell centres `min + (k + ½) d` of the box `[min, max]`.
+/// The points of the scene's lattice — cell centres (k + ½) d, k integer, in every direction —
+/// that lie in the box `[min, max]`. Every box of a scene (water, walls, bodies) shares this
+/// one lattice, so a box whose faces are not multiples of d still sits flush against its
+/// neighbours instead of leaving a gap.
 pub fn lattice<const D: usize>(min: [f64; D], max: [f64; D], spacing: f64) -> Vec<[f64; D]> {
-    let counts: [usize; D] =
-        std::array::from_fn(|a| ((max[a] - min[a]) / spacing + 1e-9).floor() as usize);
+    // Index range of the centres inside [min, max]; the tolerance keeps faces that are
+    // multiples of d from gaining or losing a layer through round-off.
+    let tolerance = 1e-9;
+    let first: [i64; D] =
+        std::array::from_fn(|a| (min[a] / spacing - 0.5 - tolerance).ceil() as i64);
+    let counts: [usize; D] = std::array::from_fn(|a| {
+        let last = (max[a] / spacing - 0.5 + tolerance).floor() as i64;
+        (last - first[a] + 1).max(0) as usize
+    });
     let total: usize = counts.iter().product();
     let mut points = Vec::with_capacity(total);
     for flat in 0..total {
         let mut rest = flat;
         let mut x = [0.0; D];
         for a in 0..D {
-            let k = rest % counts[a];
+            let k = (rest % counts[a]) as i64;
             rest /= counts[a];
-            x[a] = min[a] + (k as f64 + 0.5) * spacing;
+            x[a] = ((first[a] + k) as f64 + 0.5) * spacing;
         }
         points.push(x);
     }
     points
+}
+
+#[cfg(test)]
+mod lattice_tests {
+    use super::lattice;
+
+    #[test]
+    fn boxes_share_the_global_lattice_of_cell_centres() {
+        let xs = |min: f64, max: f64, d: f64| -> Vec<f64> {
+            lattice::<1>([min], [max], d)
+                .into_iter()
+                .map(|p| p[0])
+                .collect()
+        };
+        // Aligned box: 100 centres from d/2.
+        let water = xs(0.0, 1.0, 0.01);
+        assert_eq!(water.len(), 100);
+        assert!((water[0] - 0.005).abs() < 1e-15 && (water[99] - 0.995).abs() < 1e-12);
+        // A 0.04 m wall at d = 6.25 mm: six layers, the last one d/2 from the water.
+        let wall = xs(-0.04, 0.0, 0.00625);
+        assert_eq!(wall.len(), 6);
+        assert!((wall[5] + 0.003125).abs() < 1e-15, "{wall:?}");
+        assert!((wall[0] + 0.034375).abs() < 1e-15, "{wall:?}");
+        // The right wall from x = 1: flush on its left face.
+        let right = xs(1.0, 1.04, 0.00625);
+        assert_eq!(right.len(), 6);
+        assert!((right[0] - 1.003125).abs() < 1e-12, "{right:?}");
+        // An empty box is empty.
+        assert!(xs(0.001, 0.002, 0.01).is_empty());
+    }
 }
