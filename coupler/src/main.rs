@@ -4,7 +4,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use coupler::output::{Logs, Summary};
 use coupler::scheme::{self, RunError};
-use protocol::cli::{CommonArgs, init_logging};
+use protocol::cli::{CommonArgs, run_main};
 use protocol::{ConnectOptions, CouplerLink, Timeouts};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -18,15 +18,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    init_logging("coupler");
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("coupler: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    run_main("coupler", "coupler", || run(Args::parse()))
 }
 
 fn run(args: Args) -> Result<()> {

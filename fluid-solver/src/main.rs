@@ -5,7 +5,7 @@ use clap::Parser;
 use fluid_solver::output::OutputWriter;
 use fluid_solver::participant::FluidParticipant;
 use fluid_solver::setup;
-use protocol::cli::{CommonArgs, init_logging};
+use protocol::cli::{CommonArgs, run_main};
 use protocol::scene::Scene;
 use protocol::{ConnectOptions, Timeouts, drive_fluid};
 use std::process::ExitCode;
@@ -24,15 +24,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    init_logging("fluid");
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("fluid-solver: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    run_main("fluid-solver", "fluid", || run(Args::parse()))
 }
 
 fn run(args: Args) -> Result<()> {

@@ -53,3 +53,22 @@ pub fn init_logging(role: &str) {
         .try_init();
     tracing::debug!(role, "logging initialised");
 }
+
+/// The body of an executable's `main`: sets up logging for `role`, runs `body`, and turns its
+/// outcome into the exit status. An error is logged and printed as `<program>: error: …`
+/// (with its causes, for `anyhow` errors) and exits with status 1.
+pub fn run_main<E: std::fmt::Display>(
+    program: &str,
+    role: &str,
+    body: impl FnOnce() -> Result<(), E>,
+) -> std::process::ExitCode {
+    init_logging(role);
+    match body() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("{program}: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use protocol::cli::{CommonArgs, init_logging};
+use protocol::cli::{CommonArgs, run_main};
 use protocol::scene::Scene;
 use protocol::{ConnectOptions, Timeouts, drive_structure};
 use std::process::ExitCode;
@@ -25,15 +25,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    init_logging("structure");
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("structure-solver: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    run_main("structure-solver", "structure", || run(Args::parse()))
 }
 
 fn run(args: Args) -> Result<()> {
