@@ -7,7 +7,7 @@ use fluid_solver::participant::FluidParticipant;
 use fluid_solver::setup;
 use protocol::cli::{CommonArgs, run_main};
 use protocol::scene::Scene;
-use protocol::{ConnectOptions, Timeouts, drive_fluid};
+use protocol::{ConnectOptions, drive_fluid};
 use std::process::ExitCode;
 
 /// Incompressible SPH (SPH(2) operators, fictitious-domain bodies) as the fluid participant
@@ -47,22 +47,12 @@ fn run_dimension<const D: usize>(args: &Args, scene: Scene) -> Result<()> {
         .require_run_id()
         .map_err(anyhow::Error::msg)?
         .to_string();
-    let timeouts = scene
-        .coupling
-        .as_ref()
-        .map(|c| Timeouts::from(&c.timeouts))
-        .unwrap_or_default();
+    let options = ConnectOptions::for_scene(run_id, &scene);
     let mut participant = FluidParticipant::<D>::new(scene, out);
-    let stats = drive_fluid(&ConnectOptions::new(run_id, timeouts), &mut participant)
+    let stats = drive_fluid(&options, &mut participant)
         .map_err(|e| anyhow::anyhow!("{e}"))
         .context("coupled run")?;
-    tracing::info!(
-        steps = stats.steps,
-        iterations = stats.iterations,
-        compute_seconds = stats.compute_seconds,
-        wait_seconds = stats.wait_seconds,
-        "coupled run complete"
-    );
+    stats.log();
     Ok(())
 }
 

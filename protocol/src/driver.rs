@@ -116,6 +116,17 @@ impl ConnectOptions {
             protocol_version: PROTOCOL_VERSION,
         }
     }
+
+    /// Options for run `run_id` with the timeouts of the scene's `[coupling]` section (the
+    /// defaults when the scene has none).
+    pub fn for_scene(run_id: impl Into<String>, scene: &crate::scene::Scene) -> Self {
+        let timeouts = scene
+            .coupling
+            .as_ref()
+            .map(|c| Timeouts::from(&c.timeouts))
+            .unwrap_or_default();
+        Self::new(run_id, timeouts)
+    }
 }
 
 /// Wall-clock figures of one participant's run.
@@ -127,6 +138,19 @@ pub struct ParticipantStats {
     pub compute_seconds: f64,
     /// Seconds spent waiting for messages.
     pub wait_seconds: f64,
+}
+
+impl ParticipantStats {
+    /// Logs the figures of a finished coupled run.
+    pub fn log(&self) {
+        tracing::info!(
+            steps = self.steps,
+            iterations = self.iterations,
+            compute_seconds = self.compute_seconds,
+            wait_seconds = self.wait_seconds,
+            "coupled run complete"
+        );
+    }
 }
 
 pub(crate) fn first_non_finite(values: &[f64]) -> Option<usize> {

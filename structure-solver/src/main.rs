@@ -4,7 +4,7 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use protocol::cli::{CommonArgs, run_main};
 use protocol::scene::Scene;
-use protocol::{ConnectOptions, Timeouts, drive_structure};
+use protocol::{ConnectOptions, drive_structure};
 use std::process::ExitCode;
 use structure_solver::{StaticLoad, StructureSolver};
 
@@ -72,20 +72,9 @@ fn run_dimension<const D: usize>(args: &Args, scene: &Scene) -> Result<()> {
         return Ok(());
     }
     let run_id = args.common.require_run_id().map_err(anyhow::Error::msg)?;
-    let timeouts = scene
-        .coupling
-        .as_ref()
-        .map(|c| Timeouts::from(&c.timeouts))
-        .unwrap_or_default();
-    let stats = drive_structure(&ConnectOptions::new(run_id, timeouts), &mut solver)
+    let stats = drive_structure(&ConnectOptions::for_scene(run_id, scene), &mut solver)
         .map_err(|e| anyhow::anyhow!("{e}"))
         .context("coupled run")?;
-    tracing::info!(
-        steps = stats.steps,
-        iterations = stats.iterations,
-        compute_seconds = stats.compute_seconds,
-        wait_seconds = stats.wait_seconds,
-        "coupled run complete"
-    );
+    stats.log();
     Ok(())
 }
