@@ -2,6 +2,7 @@
 
 use clap::Parser;
 use fsi_tests::model::ModelFluid;
+use protocol::cli::run_main;
 use protocol::{ConnectOptions, PROTOCOL_VERSION, Timeouts, drive_fluid};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -29,8 +30,10 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    protocol::cli::init_logging("model-fluid");
-    let args = Args::parse();
+    run_main("model-fluid", "model-fluid", || run(Args::parse()))
+}
+
+fn run(args: Args) -> Result<(), protocol::DriverError> {
     let mut model = ModelFluid::new(
         args.load,
         args.added_mass_min,
@@ -45,18 +48,6 @@ fn main() -> ExitCode {
         },
     );
     options.protocol_version = args.protocol_version;
-    match drive_fluid(&options, &mut model) {
-        Ok(stats) => {
-            tracing::info!(
-                steps = stats.steps,
-                iterations = stats.iterations,
-                "model fluid finished"
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("model-fluid: error: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    drive_fluid(&options, &mut model)?.log();
+    Ok(())
 }

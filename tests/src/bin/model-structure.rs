@@ -2,6 +2,7 @@
 
 use clap::Parser;
 use fsi_tests::model::ModelStructure;
+use protocol::cli::run_main;
 use protocol::{ConnectOptions, PROTOCOL_VERSION, Timeouts, drive_structure};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -31,8 +32,10 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    protocol::cli::init_logging("model-structure");
-    let args = Args::parse();
+    run_main("model-structure", "model-structure", || run(Args::parse()))
+}
+
+fn run(args: Args) -> Result<(), protocol::DriverError> {
     let mut model = ModelStructure::new(args.dimension, args.count, args.mass, args.stiffness);
     model.poison_step = args.poison_step;
     let mut options = ConnectOptions::new(
@@ -43,18 +46,6 @@ fn main() -> ExitCode {
         },
     );
     options.protocol_version = args.protocol_version;
-    match drive_structure(&options, &mut model) {
-        Ok(stats) => {
-            tracing::info!(
-                steps = stats.steps,
-                iterations = stats.iterations,
-                "model structure finished"
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("model-structure: error: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    drive_structure(&options, &mut model)?.log();
+    Ok(())
 }
