@@ -86,9 +86,11 @@ impl<const D: usize> Operators<D> {
                     laplacian: Vec::with_capacity(pairs),
                     order: Vec::with_capacity(range.len()),
                 };
+                let mut scratch = Vec::new();
                 for i in range {
                     let order = if row(i) {
-                        particle_weights(stencil, i, conditioning_floor, &pair, &mut part)
+                        let out = &mut part;
+                        particle_weights(stencil, i, conditioning_floor, &pair, out, &mut scratch)
                     } else {
                         let count = stencil.neighbours.of(i).len();
                         part.gradient.extend(std::iter::repeat_n(0.0, count * D));
@@ -260,14 +262,15 @@ fn particle_weights<const D: usize>(
     conditioning_floor: f64,
     pair: &impl Fn(usize, usize) -> bool,
     out: &mut Operators<D>,
+    scratch: &mut Vec<([f64; D], f64)>,
 ) -> Order {
     let n = unknowns(D);
     let particles = stencil.particles;
     let h = stencil.kernel.smoothing_length;
     let xi = particles.x(i);
     let neighbours = stencil.neighbours.of(i);
-    // One entry per neighbour: offset r, weight w (0 if excluded).
-    let geometry = |j: u32| -> ([f64; D], f64) {
+    // One entry per neighbour: offset r, weight w (0 if excluded), computed once.
+    let offset_and_weight = |j: u32| -> ([f64; D], f64) {
         let j = j as usize;
         let xj = particles.x(j);
         let r: [f64; D] = std::array::from_fn(|a| xj[a] - xi[a]);
@@ -280,10 +283,12 @@ fn particle_weights<const D: usize>(
             -particles.volume[j] * stencil.kernel.gradient_factor(length),
         )
     };
+    scratch.clear();
+    scratch.extend(neighbours.iter().map(|&j| offset_and_weight(j)));
+    let geometry = &*scratch;
     let mut m = [[0.0; MAX_UNKNOWNS]; MAX_UNKNOWNS];
     let mut used = 0;
-    for &j in neighbours {
-        let (r, w) = geometry(j);
+    for &(r, w) in geometry {
         if w <= 0.0 {
             continue;
         }
@@ -302,8 +307,7 @@ fn particle_weights<const D: usize>(
         && rcond >= conditioning_floor
     {
         let diagonal = diagonal_entries::<D>();
-        for &j in neighbours {
-            let (r, w) = geometry(j);
+        for &(r, w) in geometry {
             if w <= 0.0 {
                 out.gradient.extend_from_slice(&[0.0; D]);
                 out.laplacian.push(0.0);
@@ -313,6 +317,9 @@ fn particle_weights<const D: usize>(
             let (psi, _) = basis(&s);
             let mut laplacian = 0.0;
             for (k, row) in inverse.iter().enumerate().take(n) {
+                if k >= D && !diagonal[k] {
+                    continue; // mixed second derivatives enter no operator
+                }
                 let c: f64 = (0..n).map(|l| row[l] * w * psi[l]).sum();
                 if k < D {
                     out.gradient.push(c / h);
@@ -327,8 +334,7 @@ fn particle_weights<const D: usize>(
     // First-order corrected fallback.
     let mut l = [[0.0; MAX_UNKNOWNS]; MAX_UNKNOWNS];
     let mut second_moment = 0.0;
-    for &j in neighbours {
-        let (r, w) = geometry(j);
+    for &(r, w) in geometry {
         for a in 0..D {
             for b in 0..D {
                 l[a][b] += w * r[a] * r[b];
@@ -345,8 +351,7 @@ fn particle_weights<const D: usize>(
         return Order::None;
     };
     let mut drift = [0.0; D];
-    for &j in neighbours {
-        let (r, w) = geometry(j);
+    for &(r, w) in geometry {
         for row in inverse.iter().take(D) {
             out.gradient.push((0..D).map(|b| row[b] * w * r[b]).sum());
         }

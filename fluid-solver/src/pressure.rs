@@ -48,27 +48,49 @@ impl SparseMatrix {
 
     /// Builds a matrix from per-row entry lists (columns need not be sorted; duplicates are
     /// summed).
-    pub fn from_rows(rows: Vec<Vec<(usize, f64)>>) -> Self {
-        let mut matrix = Self {
-            row_offsets: Vec::with_capacity(rows.len() + 1),
-            ..Default::default()
-        };
-        matrix.row_offsets.push(0);
-        for mut row in rows {
+    pub fn from_rows(mut rows: Vec<Vec<(usize, f64)>>) -> Self {
+        // Sort and merge every row in place (in parallel), then concatenate.
+        rows.par_iter_mut().for_each(|row| {
             row.sort_unstable_by_key(|e| e.0);
-            let mut last: Option<usize> = None;
-            for (c, v) in row {
-                if last == Some(c) {
-                    *matrix.values.last_mut().expect("an entry was pushed") += v;
-                } else {
-                    matrix.columns.push(c);
-                    matrix.values.push(v);
-                    last = Some(c);
+            row.dedup_by(|later, kept| {
+                let same = later.0 == kept.0;
+                if same {
+                    kept.1 += later.1;
                 }
-            }
-            matrix.row_offsets.push(matrix.columns.len());
+                same
+            });
+        });
+        let mut row_offsets = Vec::with_capacity(rows.len() + 1);
+        row_offsets.push(0);
+        for row in &rows {
+            row_offsets.push(row_offsets.last().copied().unwrap_or(0) + row.len());
         }
-        matrix
+        let total = row_offsets.last().copied().unwrap_or(0);
+        let (mut columns, mut values) = (vec![0; total], vec![0.0; total]);
+        let mut column_parts: Vec<&mut [usize]> = Vec::with_capacity(rows.len());
+        let mut value_parts: Vec<&mut [f64]> = Vec::with_capacity(rows.len());
+        let (mut c_rest, mut v_rest) = (columns.as_mut_slice(), values.as_mut_slice());
+        for row in &rows {
+            let (c, c_tail) = std::mem::take(&mut c_rest).split_at_mut(row.len());
+            let (v, v_tail) = std::mem::take(&mut v_rest).split_at_mut(row.len());
+            column_parts.push(c);
+            value_parts.push(v);
+            (c_rest, v_rest) = (c_tail, v_tail);
+        }
+        rows.par_iter()
+            .zip(column_parts.into_par_iter().zip(value_parts))
+            .with_min_len(256)
+            .for_each(|(row, (c, v))| {
+                for (k, &(column, value)) in row.iter().enumerate() {
+                    c[k] = column;
+                    v[k] = value;
+                }
+            });
+        Self {
+            row_offsets,
+            columns,
+            values,
+        }
     }
 
     /// y = A x (rows in parallel).
@@ -521,6 +543,9 @@ pub struct SolveContext {
     pub step: u64,
     /// Coupling iteration.
     pub iteration: u32,
+    /// Absolute residual ‖b − A x‖ at which the solve may stop even above the relative
+    /// tolerance (0: the relative tolerance only).
+    pub floor: f64,
 }
 
 impl PreparedSolver {
@@ -625,12 +650,16 @@ impl PreparedSolver {
                 preconditioner,
                 rhs,
                 x,
-                *tolerance,
+                relax(*tolerance, context.floor, rhs_norm),
                 *max_iterations,
                 context,
             ),
             Self::LaggedLu { lu, options } => {
                 let guess = x.to_vec();
+                let options = &SolverOptions {
+                    tolerance: relax(options.tolerance, context.floor, rhs_norm),
+                    ..*options
+                };
                 let first = gmres(matrix, lu, rhs, x, options, context);
                 let report = match first {
                     Ok(report) => report,
@@ -646,6 +675,15 @@ impl PreparedSolver {
                 Ok(report)
             }
         }
+    }
+}
+
+/// The relative tolerance `tolerance`, loosened to the absolute `floor` on ‖b‖ = `rhs_norm`.
+fn relax(tolerance: f64, floor: f64, rhs_norm: f64) -> f64 {
+    if floor > 0.0 && rhs_norm > 0.0 {
+        tolerance.max(floor / rhs_norm)
+    } else {
+        tolerance
     }
 }
 
@@ -971,7 +1009,11 @@ mod tests {
             .expect("prepares");
             assert_eq!(solver.built_at(step), 1, "the old LU is reused");
             let mut x = vec![0.0; n];
-            let context = SolveContext { step, iteration: 0 };
+            let context = SolveContext {
+                step,
+                iteration: 0,
+                floor: 0.0,
+            };
             let report = solver.solve(&new, &b, &mut x, context).expect("solves");
             assert!(report.residual <= 1e-12, "{report:?}");
             if shift > 0.1 {
@@ -1004,6 +1046,7 @@ mod tests {
         let context = SolveContext {
             step: 1,
             iteration: 0,
+            floor: 0.0,
         };
         for (kind, single_precision) in [
             (PressureSolverKind::Lu, false),

@@ -26,6 +26,7 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
         conditioning_floor: fluid.conditioning_floor,
         pressure_solver: fluid.pressure_solver,
         pressure_tolerance: fluid.pressure_tolerance,
+        pressure_increment_tolerance: fluid.pressure_increment_tolerance,
         pressure_max_iterations: fluid.pressure_max_iterations as usize,
         pressure_refactor_iterations: fluid.pressure_refactor_iterations as usize,
         pressure_refactor_steps: fluid.pressure_refactor_steps,

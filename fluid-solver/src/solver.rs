@@ -44,6 +44,9 @@ pub struct Settings {
     pub pressure_solver: PressureSolverKind,
     /// Krylov relative tolerance.
     pub pressure_tolerance: f64,
+    /// Later coupling iterations: the PPE solve may stop at this fraction of the change of
+    /// its right-hand side since the previous iteration (0: never).
+    pub pressure_increment_tolerance: f64,
     /// Krylov iteration limit.
     pub pressure_max_iterations: usize,
     /// `lagged-lu`: refactorise after a solve needed more GMRES iterations than this.
@@ -74,8 +77,14 @@ struct StepFrame<const D: usize> {
     solver: PreparedSolver,
     /// Pressure unknowns of the last solve (warm start): fluid, then fictitious.
     pressure: Vec<f64>,
-    /// u** of the fluid particles of the last iteration.
+    /// u** of the fluid particles: of the last iteration on `near_body`, of all of them
+    /// after [`FluidSolver::accept`].
     projected: Vec<f64>,
+    /// Fluid particles with a fictitious neighbour: the only rows whose right-hand side
+    /// and u** depend on the body velocities between iterations.
+    near_body: Vec<u32>,
+    /// The previous iteration's PPE right-hand side (empty before the first).
+    last_rhs: Vec<f64>,
     /// Fictitious velocities of the last iteration.
     body_velocity: Vec<f64>,
     iterations: u32,
@@ -220,6 +229,19 @@ impl<const D: usize> FluidSolver<D> {
             )));
         }
         let timer = self.timing.start();
+        let mut frame = frame;
+        // Eq. 20 for every fluid particle with the last iteration's pressure and body
+        // velocities (the iterations projected only the particles next to the body).
+        let acceleration = self.body_accelerations(&frame.body_velocity, frame.dt);
+        let projected: Vec<f64> = (0..self.particles.fluid_count)
+            .into_par_iter()
+            .flat_map_iter(|i| self.projected_velocity(&frame, &acceleration, i))
+            .collect();
+        let last = frame.iterations.saturating_sub(1);
+        check_finite(&projected, info.step, last, "velocity u**", D)?;
+        frame.projected = projected;
+        self.timing.stop(Stage::Projection, timer);
+        let timer = self.timing.start();
         let (nf, start) = (
             self.particles.fluid_count,
             self.particles.fictitious_start(),
@@ -321,6 +343,19 @@ impl<const D: usize> FluidSolver<D> {
         );
         let mut pressure = self.particles.pressure[..nf].to_vec();
         pressure.extend_from_slice(&self.particles.pressure[start..]);
+        let near_body: Vec<u32> = if self.stages.bodies.is_some() {
+            (0..nf as u32)
+                .into_par_iter()
+                .filter(|&i| {
+                    neighbours
+                        .of(i as usize)
+                        .iter()
+                        .any(|&j| j as usize >= start)
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         Ok(StepFrame {
             step,
             dt,
@@ -330,6 +365,8 @@ impl<const D: usize> FluidSolver<D> {
             free_surface,
             projected: predicted.clone(),
             predicted,
+            near_body,
+            last_rhs: Vec::new(),
             base_rhs,
             matrix,
             solver,
@@ -560,57 +597,50 @@ impl<const D: usize> FluidSolver<D> {
         let particles = &self.particles;
         let (nf, start) = (particles.fluid_count, particles.fictitious_start());
         let rho = self.settings.rest_density;
-        let g = self.gravity();
         let dt = frame.dt;
-        let context = SolveContext {
-            step: info.step,
-            iteration: info.iteration,
-        };
-        // Body accelerations a_s = (v_s^{n+1} − v_sⁿ) / Δt from the imposed velocities.
-        let acceleration: Vec<f64> = velocities
-            .iter()
-            .zip(&particles.velocity[start * D..])
-            .map(|(v, vn)| (v - vn) / dt)
-            .collect();
-        let body_acceleration = |j: usize| -> [f64; D] {
-            if j >= start {
-                std::array::from_fn(|a| acceleration[(j - start) * D + a])
-            } else {
-                [0.0; D]
-            }
-        };
+        let acceleration = self.body_accelerations(velocities, dt);
 
         let timer = self.timing.start();
         let neighbours = &frame.neighbours;
         let operators = &frame.operators;
         let mut rhs = frame.base_rhs.clone();
-        // Fluid rows: the body-acceleration part of the Neumann terms, + Σ a_ij ρ a_j · r_ij.
-        if particles.fictitious_count() > 0 {
-            rhs[..nf].par_iter_mut().enumerate().for_each(|(i, out)| {
+        // Fluid rows: the body-acceleration part of the Neumann terms, + Σ a_ij ρ a_j · r_ij
+        // (only rows with a fictitious neighbour have one).
+        let near_terms: Vec<f64> = frame
+            .near_body
+            .par_iter()
+            .map(|&i| {
+                let i = i as usize;
                 if frame.free_surface[i] {
-                    return;
+                    return 0.0;
                 }
                 let xi = particles.x(i);
+                let mut sum = 0.0;
                 for (k, &j) in neighbours.range(i).zip(neighbours.of(i)) {
                     let j = j as usize;
                     if j >= start {
                         let xj = particles.x(j);
-                        let a = body_acceleration(j);
+                        let a = &acceleration[(j - start) * D..(j - start + 1) * D];
                         let ar: f64 = (0..D).map(|c| a[c] * (xj[c] - xi[c])).sum();
-                        *out += operators.laplacian[k] * rho * ar;
+                        sum += operators.laplacian[k] * rho * ar;
                     }
                 }
-            });
+                sum
+            })
+            .collect();
+        for (&i, term) in frame.near_body.iter().zip(&near_terms) {
+            rhs[i as usize] += term;
         }
         // Wetted body rows: ρ (g − a_s) · Σ_f ω_sf (x_face − x_f).
         if let Some(body) = &frame.body {
+            let g = self.gravity();
             for (k, row) in body.rows.iter().enumerate() {
                 if *row != BodyRow::Wetted {
                     continue;
                 }
                 let s = start + k;
                 let xs = particles.x(s);
-                let a = body_acceleration(s);
+                let a = &acceleration[k * D..(k + 1) * D];
                 let n = &body.normals[k * D..(k + 1) * D];
                 let face: [f64; D] = std::array::from_fn(|c| xs[c] + body.face_distance[k] * n[c]);
                 let mut value = 0.0;
@@ -629,13 +659,37 @@ impl<const D: usize> FluidSolver<D> {
         self.timing.stop(Stage::PressureAssembly, timer);
 
         let timer = self.timing.start();
-        if let Some(guess) = frame.recycler.guess(&rhs) {
-            frame.pressure = guess;
-        }
+        // Later iterations solve the increment b − b′ to `pressure_increment_tolerance`.
+        let increment_tolerance = self.settings.pressure_increment_tolerance;
+        let floor = if increment_tolerance > 0.0 && frame.last_rhs.len() == rhs.len() {
+            increment_tolerance * distance(&rhs, &frame.last_rhs)
+        } else {
+            0.0
+        };
+        let context = SolveContext {
+            step: info.step,
+            iteration: info.iteration,
+            floor,
+        };
+        let guessed = match frame.recycler.guess(&rhs) {
+            Some(guess) => {
+                frame.pressure = guess;
+                true
+            }
+            None => false,
+        };
         let report = frame
             .solver
             .solve(&frame.matrix, &rhs, &mut frame.pressure, context)?; // eq. 19
-        frame.recycler.add(rhs, frame.pressure.clone());
+        check_finite(&frame.pressure, info.step, info.iteration, "pressure", 1)?;
+        if !(guessed && report.iterations == 0) {
+            // A guess taken as it is adds nothing to the span. The pair is (A p, p): with
+            // an increment tolerance p solves b only approximately.
+            let mut image = vec![0.0; rhs.len()];
+            frame.matrix.multiply(&frame.pressure, &mut image);
+            frame.recycler.add(image, frame.pressure.clone());
+        }
+        frame.last_rhs = rhs;
         let keep = self.settings.pressure_recycled_solutions;
         while self.recent_solutions.len() >= keep.max(1) {
             self.recent_solutions.pop_front();
@@ -643,52 +697,37 @@ impl<const D: usize> FluidSolver<D> {
         if keep > 0 {
             self.recent_solutions.push_back(frame.pressure.clone());
         }
-        check_finite(&frame.pressure, info.step, info.iteration, "pressure", 1)?;
         self.last_solve = report;
         self.timing.add_krylov(report.iterations);
         self.timing.stop(Stage::PressureSolve, timer);
 
         let timer = self.timing.start();
-        // Eq. 20: u** = u* − Δt/ρ ⟨∇p⟩ with the Neumann extension on solid neighbours.
-        let pressure = &frame.pressure;
-        let predicted = &frame.predicted;
-        frame
-            .projected
-            .par_chunks_mut(D)
-            .enumerate()
-            .for_each(|(i, u)| {
-                let xi = particles.x(i);
-                let mut gradient = [0.0; D];
-                for (k, &j) in neighbours.range(i).zip(neighbours.of(i)) {
-                    let j = j as usize;
-                    let difference = if j < nf {
-                        pressure[j] - pressure[i]
-                    } else {
-                        let xj = particles.x(j);
-                        let a = body_acceleration(j);
-                        rho * (0..D).map(|c| (g[c] - a[c]) * (xj[c] - xi[c])).sum::<f64>()
-                    };
-                    let gk = operators.g(k);
-                    for c in 0..D {
-                        gradient[c] += gk[c] * difference;
-                    }
-                }
-                for c in 0..D {
-                    u[c] = predicted[i * D + c] - dt / rho * gradient[c];
-                }
-            });
-        check_finite(
-            &frame.projected,
-            info.step,
-            info.iteration,
-            "velocity u**",
-            D,
-        )?;
+        // Eq. 20 where the forces need it; `accept` projects every particle.
         frame.body_velocity.clear();
         frame.body_velocity.extend_from_slice(velocities);
+        if !frame.near_body.is_empty() {
+            let near: Vec<[f64; D]> = frame
+                .near_body
+                .par_iter()
+                .map(|&i| self.projected_velocity(frame, &acceleration, i as usize))
+                .collect();
+            for (&i, u) in frame.near_body.iter().zip(&near) {
+                let i = i as usize;
+                if u.iter().any(|v| !v.is_finite()) {
+                    return Err(FluidError::NonFinite {
+                        step: info.step,
+                        iteration: info.iteration,
+                        quantity: "velocity u**",
+                        particle: i,
+                    });
+                }
+                frame.projected[i * D..(i + 1) * D].copy_from_slice(u);
+            }
+        }
 
         // Eq. 36: f_s = V_s (−⟨∇p⟩_s + μ ⟨∇²u**⟩_s).
         forces.fill(0.0);
+        let pressure = &frame.pressure;
         if let Some(body) = &frame.body {
             let mu = self
                 .stages
@@ -737,6 +776,47 @@ impl<const D: usize> FluidSolver<D> {
         Ok(())
     }
 
+    /// Body accelerations a_s = (v_s^{n+1} − v_sⁿ) / Δt from imposed velocities.
+    fn body_accelerations(&self, velocities: &[f64], dt: f64) -> Vec<f64> {
+        let start = self.particles.fictitious_start();
+        velocities
+            .iter()
+            .zip(&self.particles.velocity[start * D..])
+            .map(|(v, vn)| (v - vn) / dt)
+            .collect()
+    }
+
+    /// Eq. 20 for fluid particle `i`: u** = u* − Δt/ρ ⟨∇p⟩ with the Neumann extension
+    /// p_j − p_i = ρ (g − a_j) · r_ij on solid neighbours (a_j = 0 on walls).
+    fn projected_velocity(&self, frame: &StepFrame<D>, acceleration: &[f64], i: usize) -> [f64; D] {
+        let particles = &self.particles;
+        let (nf, start) = (particles.fluid_count, particles.fictitious_start());
+        let (rho, g, dt) = (self.settings.rest_density, self.gravity(), frame.dt);
+        let (neighbours, operators, pressure) =
+            (&frame.neighbours, &frame.operators, &frame.pressure);
+        let xi = particles.x(i);
+        let mut gradient = [0.0; D];
+        for (k, &j) in neighbours.range(i).zip(neighbours.of(i)) {
+            let j = j as usize;
+            let difference = if j < nf {
+                pressure[j] - pressure[i]
+            } else {
+                let xj = particles.x(j);
+                let a: [f64; D] = if j >= start {
+                    std::array::from_fn(|c| acceleration[(j - start) * D + c])
+                } else {
+                    [0.0; D]
+                };
+                rho * (0..D).map(|c| (g[c] - a[c]) * (xj[c] - xi[c])).sum::<f64>()
+            };
+            let gk = operators.g(k);
+            for c in 0..D {
+                gradient[c] += gk[c] * difference;
+            }
+        }
+        std::array::from_fn(|c| frame.predicted[i * D + c] - dt / rho * gradient[c])
+    }
+
     /// The current step's PPE matrix, fluid rows then body rows (for diagnostics and
     /// benchmarks; `None` before the first iteration of a step).
     pub fn pressure_matrix(&self) -> Option<&SparseMatrix> {
@@ -748,6 +828,16 @@ impl<const D: usize> FluidSolver<D> {
     pub fn free_surface(&self) -> &[bool] {
         self.frame.as_ref().map_or(&[], |f| &f.free_surface)
     }
+}
+
+/// ‖a − b‖.
+fn distance(a: &[f64], b: &[f64]) -> f64 {
+    a.par_iter()
+        .zip(b)
+        .with_min_len(4096)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt()
 }
 
 fn check_finite(

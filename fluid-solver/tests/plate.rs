@@ -111,3 +111,73 @@ fn coupling_iterations_are_pure_and_add_the_added_mass_load() {
         .expect("accept after iterations");
     assert_eq!(solver.step, 2);
 }
+
+#[test]
+fn increment_tolerance_keeps_forces_within_its_share_of_the_change() {
+    // Later coupling iterations may stop the PPE solve at 1e-3 of the change of its
+    // right-hand side (`fluid.pressure_increment_tolerance`): the plate load may then
+    // differ from a strict solve by at most that share of its change between iterations.
+    let strict_scene = {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/plate.toml");
+        Scene::load(&path, &["fluid.pressure_increment_tolerance=0".to_string()]).expect("parses")
+    };
+    let scene = scene();
+    assert_eq!(
+        scene.fluid.as_ref().map(|f| f.pressure_increment_tolerance),
+        Some(1.0e-3)
+    );
+    let mut loose = setup::solver::<2>(&scene, None).expect("solver builds");
+    let mut strict = setup::solver::<2>(&strict_scene, None).expect("solver builds");
+    let dt = scene.time.step;
+    loose.step(dt).expect("first step");
+    strict.step(dt).expect("first step");
+    let count = loose.particles.fictitious_count();
+    let start = loose.particles.fictitious_start();
+    let xs: Vec<f64> = (0..count)
+        .map(|k| loose.particles.x(start + k)[0])
+        .collect();
+    let info = |iteration| StepInfo {
+        step: 2,
+        iteration,
+        time: 2.0 * dt,
+        dt,
+    };
+    // A sequence of plate velocities like a converging coupling loop: a bending shape
+    // whose amplitude and form change by less each iteration.
+    let mut previous = None;
+    let mut worst: f64 = 0.0;
+    for iteration in 0..8u32 {
+        let amplitude = 1.0e-4 * (1.0 - 0.5f64.powi(iteration as i32 + 1));
+        let skew = 0.3 * 0.4f64.powi(iteration as i32);
+        let v: Vec<f64> = xs
+            .iter()
+            .flat_map(|&x| {
+                let shape = (std::f64::consts::PI * x).sin().powi(2) + skew * (x - 0.5);
+                [0.0, amplitude * shape]
+            })
+            .collect();
+        let (mut f_loose, mut f_strict) = (vec![0.0; 2 * count], vec![0.0; 2 * count]);
+        loose
+            .iterate(&info(iteration), &v, &mut f_loose)
+            .expect("loose");
+        strict
+            .iterate(&info(iteration), &v, &mut f_strict)
+            .expect("strict");
+        let load = vertical(&f_strict);
+        if let Some(last) = previous {
+            let change = f64::abs(load - last);
+            let error = (vertical(&f_loose) - load).abs();
+            println!(
+                "iteration {iteration}: load change {change:.3e} N/m, loose − strict {error:.3e} N/m \
+                 ({:.2e} of the change)",
+                error / change
+            );
+            worst = worst.max(error / change);
+        }
+        previous = Some(load);
+    }
+    assert!(
+        worst <= 1.0e-3,
+        "loose solves off by {worst:.2e} of the load change"
+    );
+}

@@ -127,12 +127,19 @@ pub struct Fluid {
     /// `fictitious-bodies` effect).
     #[serde(default)]
     pub rigid_bodies: Vec<RigidBody>,
-    /// Pressure Poisson solver. Default `"bicgstab"`.
+    /// Pressure Poisson solver. Default `"lagged-lu"`.
     #[serde(default)]
     pub pressure_solver: PressureSolverKind,
     /// Relative residual ‖b − A p‖ / ‖b‖ at which the Krylov solver stops. Default 1e-9.
     #[serde(default = "default_pressure_tolerance")]
     pub pressure_tolerance: f64,
+    /// Coupling iterations after the first of a step: the Krylov solve also stops once
+    /// ‖b − A p‖ ≤ this × ‖b − b′‖, with b′ the previous iteration's right-hand side (the
+    /// increment of the solution is then solved to this relative accuracy, and the
+    /// accepted iterate's residual shrinks with the coupling residual). In [0, 0.1]; 0
+    /// keeps `pressure_tolerance` for every solve. Default 1e-3.
+    #[serde(default = "default_pressure_increment_tolerance")]
+    pub pressure_increment_tolerance: f64,
     /// Krylov iteration limit per solve. Default 2000.
     #[serde(default = "default_pressure_max_iterations")]
     pub pressure_max_iterations: u64,
@@ -187,6 +194,9 @@ fn default_effects() -> Vec<Effect> {
 fn default_pressure_tolerance() -> f64 {
     1.0e-9
 }
+fn default_pressure_increment_tolerance() -> f64 {
+    1.0e-3
+}
 fn default_pressure_max_iterations() -> u64 {
     2000
 }
@@ -225,6 +235,7 @@ impl Default for Fluid {
             rigid_bodies: Vec::new(),
             pressure_solver: PressureSolverKind::default(),
             pressure_tolerance: default_pressure_tolerance(),
+            pressure_increment_tolerance: default_pressure_increment_tolerance(),
             pressure_max_iterations: default_pressure_max_iterations(),
             pressure_refactor_iterations: default_pressure_refactor_iterations(),
             pressure_refactor_steps: default_pressure_refactor_steps(),
@@ -273,6 +284,12 @@ impl Fluid {
             self.pressure_tolerance,
             0.0,
             1.0e-2,
+        )?;
+        check.within(
+            "fluid.pressure_increment_tolerance",
+            self.pressure_increment_tolerance,
+            0.0,
+            0.1,
         )?;
         check.within_int(
             "fluid.pressure_max_iterations",
