@@ -51,6 +51,12 @@ pub struct Operators<const D: usize> {
     pub laplacian: Vec<f64>,
     /// Operator used by every particle.
     pub order: Vec<Order>,
+    /// First particle with weights (0 unless built by [`Operators::build_range`]).
+    #[serde(default)]
+    pub first_row: usize,
+    /// Pair index of `gradient[0]` and `laplacian[0]`.
+    #[serde(default)]
+    pub first_pair: usize,
 }
 
 /// Inputs shared by every operator build.
@@ -74,17 +80,31 @@ impl<const D: usize> Operators<D> {
         pair: impl Fn(usize, usize) -> bool + Sync,
     ) -> Self {
         let n = stencil.particles.len();
+        Self::build_range(stencil, conditioning_floor, 0..n, row, pair)
+    }
+
+    /// [`Operators::build`] for the particles in `rows` only (their pairs are contiguous):
+    /// [`Operators::g`], [`Operators::a`] and [`Operators::order_of`] take global indices.
+    pub fn build_range(
+        stencil: Stencil<'_, D>,
+        conditioning_floor: f64,
+        rows: std::ops::Range<usize>,
+        row: impl Fn(usize) -> bool + Sync,
+        pair: impl Fn(usize, usize) -> bool + Sync,
+    ) -> Self {
         const CHUNK: usize = 1024;
-        let parts: Vec<Self> = (0..n.div_ceil(CHUNK))
+        let (first, end) = (rows.start, rows.end);
+        let parts: Vec<Self> = (0..(end - first).div_ceil(CHUNK))
             .into_par_iter()
             .map(|c| {
-                let range = c * CHUNK..((c + 1) * CHUNK).min(n);
+                let range = first + c * CHUNK..(first + (c + 1) * CHUNK).min(end);
                 let pairs =
                     stencil.neighbours.offsets[range.end] - stencil.neighbours.offsets[range.start];
                 let mut part = Self {
                     gradient: Vec::with_capacity(pairs * D),
                     laplacian: Vec::with_capacity(pairs),
                     order: Vec::with_capacity(range.len()),
+                    ..Self::default()
                 };
                 let mut scratch = Vec::new();
                 for i in range {
@@ -102,10 +122,14 @@ impl<const D: usize> Operators<D> {
                 part
             })
             .collect();
+        let offsets = &stencil.neighbours.offsets;
+        let pairs = offsets[end] - offsets[first];
         let mut all = Self {
-            gradient: Vec::with_capacity(stencil.neighbours.pair_count() * D),
-            laplacian: Vec::with_capacity(stencil.neighbours.pair_count()),
-            order: Vec::with_capacity(n),
+            gradient: Vec::with_capacity(pairs * D),
+            laplacian: Vec::with_capacity(pairs),
+            order: Vec::with_capacity(end - first),
+            first_row: first,
+            first_pair: offsets[first],
         };
         for part in parts {
             all.gradient.extend_from_slice(&part.gradient);
@@ -118,7 +142,20 @@ impl<const D: usize> Operators<D> {
     /// Gradient weight vector of pair `k`.
     #[inline]
     pub fn g(&self, k: usize) -> [f64; D] {
+        let k = k - self.first_pair;
         std::array::from_fn(|a| self.gradient[k * D + a])
+    }
+
+    /// Laplacian weight of pair `k`.
+    #[inline]
+    pub fn a(&self, k: usize) -> f64 {
+        self.laplacian[k - self.first_pair]
+    }
+
+    /// Operator used by particle `i`.
+    #[inline]
+    pub fn order_of(&self, i: usize) -> Order {
+        self.order[i - self.first_row]
     }
 
     /// ⟨∇φ⟩_i for a scalar field given on every particle.

@@ -499,9 +499,9 @@ impl<const D: usize> FluidSolver<D> {
                         let mut entries = Vec::new();
                         let mut diagonal = 0.0;
                         for (pair, &j) in neighbours.range(s).zip(neighbours.of(s)) {
-                            if ops.laplacian[pair] != 0.0 {
-                                entries.push((unknown(j as usize), ops.laplacian[pair]));
-                                diagonal -= ops.laplacian[pair];
+                            if ops.a(pair) != 0.0 {
+                                entries.push((unknown(j as usize), ops.a(pair)));
+                                diagonal -= ops.a(pair);
                             }
                         }
                         entries.push((row, diagonal));

@@ -132,9 +132,13 @@ impl FictitiousBodies {
         let particles = stencil.particles;
         let start = particles.fictitious_start();
         let is_fictitious = |j: usize| particles.kind[j] == Kind::Fictitious;
-        let operators = Operators::build(stencil, conditioning_floor, is_fictitious, |_, j| {
-            is_fictitious(j)
-        });
+        let operators = Operators::build_range(
+            stencil,
+            conditioning_floor,
+            start..particles.len(),
+            is_fictitious,
+            |_, j| is_fictitious(j),
+        );
         let count = particles.fictitious_count();
         let mut frame = BodyFrame {
             operators,
@@ -171,7 +175,7 @@ impl FictitiousBodies {
             if length > 0.0 {
                 normal.iter_mut().for_each(|v| *v /= length);
             }
-            let row = if frame.operators.order[s] == Order::None {
+            let row = if frame.operators.order_of(s) == Order::None {
                 BodyRow::Isolated
             } else if particles.flags[s] & protocol::FLAG_FREE_SIDE != 0 {
                 BodyRow::FreeSide
