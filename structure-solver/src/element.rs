@@ -124,6 +124,9 @@ impl SectionProperties {
 pub struct ElementOptions {
     /// MacNeal's residual-bending-flexibility correction of the shear stiffness.
     pub macneal: bool,
+    /// No shear flexibility (Euler–Bernoulli limit); implies the MacNeal term.
+    #[serde(default)]
+    pub shear_rigid: bool,
     /// Lumped (row-sum) instead of consistent mass.
     pub lumped_mass: bool,
 }
@@ -159,8 +162,13 @@ impl Element {
         let ei3 = section.bending_stiffness_e3(material);
         let shear = section.shear_stiffness(material);
         // Shear along e₂ pairs with bending about e₃, shear along e₃ with bending about e₂.
-        let (shear_e2, shear_e3) = if options.macneal {
-            let correct = |ei: f64| 1.0 / (1.0 / shear + length * length / (12.0 * ei));
+        let (shear_e2, shear_e3) = if options.macneal || options.shear_rigid {
+            let flexibility = if options.shear_rigid {
+                0.0
+            } else {
+                1.0 / shear
+            };
+            let correct = |ei: f64| 1.0 / (flexibility + length * length / (12.0 * ei));
             (correct(ei3), correct(ei2))
         } else {
             (shear, shear)
@@ -286,6 +294,7 @@ mod tests {
         let element = element_along(Vector3::new(1.0, 0.4, -0.3), 0.7);
         let options = ElementOptions {
             macneal: true,
+            shear_rigid: false,
             lumped_mass: false,
         };
         let k = element.stiffness(&section, &material, options);
@@ -333,6 +342,7 @@ mod tests {
                 &material,
                 ElementOptions {
                     macneal: false,
+                    shear_rigid: false,
                     lumped_mass,
                 },
             );

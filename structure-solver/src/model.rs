@@ -97,6 +97,7 @@ impl<const D: usize> BeamModel<D> {
         };
         let options = ElementOptions {
             macneal: structure.macneal,
+            shear_rigid: structure.shear_rigid,
             lumped_mass: structure.mass == MassMatrix::Lumped,
         };
         let per_node = node_dofs(D);

@@ -62,6 +62,21 @@ fn paper_plate_with_macneal_correction_is_exact_timoshenko() {
 }
 
 #[test]
+fn shear_rigid_plate_gives_eq_46_on_every_mesh() {
+    // Euler–Bernoulli / Kirchhoff limit: MacNeal's term alone makes the nodal values exact,
+    // so mid-span is qL⁴/(384 D) = 6.8604e-5 m (eq. 46) for odd and even meshes alike.
+    let kirchhoff = -LOAD / (384.0 * plate_bending_stiffness());
+    assert!((kirchhoff + 6.8604e-5).abs() < 1e-8);
+    for elements in [2, 4, 6, 10, 20, 40, 80] {
+        let w = static_probe::<2>(&plate_text(elements), &["structure.shear_rigid=true"])[0];
+        assert!(
+            relative_error(w, kirchhoff) < 1e-6,
+            "N = {elements}: {w:e} m vs eq. (46) {kirchhoff:e} m"
+        );
+    }
+}
+
+#[test]
 fn discrete_closed_form_holds_for_every_even_mesh_from_4_to_80_elements() {
     for elements in (4..=80).step_by(2) {
         let w = static_probe::<2>(&plate_text(elements), &[])[0];

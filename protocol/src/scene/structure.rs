@@ -8,6 +8,7 @@
 //! self_weight = true            # default true
 //! plate = true                  # weak-axis I / (1 - ν²); default false
 //! macneal = false               # residual-bending-flexibility correction; default false
+//! shear_rigid = false           # Euler–Bernoulli / Kirchhoff limit (no shear); default false
 //!
 //! [structure.material]
 //! density = 2700.0
@@ -68,6 +69,13 @@ pub struct Structure {
     /// which makes nodal displacements of the linear element exact. Default false.
     #[serde(default)]
     pub macneal: bool,
+    /// Euler–Bernoulli (with `plate`: Kirchhoff plate strip) limit: no shear deformation
+    /// (κGA → ∞); the element keeps MacNeal's residual bending flexibility, i.e. shear
+    /// stiffness 12 EI/ℓ², which makes its nodal displacements and rotations exact
+    /// Euler–Bernoulli values on any mesh. The benchmark's static mid-span deflection is
+    /// then eq. (46). Default false.
+    #[serde(default)]
+    pub shear_rigid: bool,
     /// Shear correction factor κ. Default 5/6 (rectangular section).
     #[serde(default = "default_shear_coefficient")]
     pub shear_coefficient: f64,
