@@ -21,6 +21,11 @@
 //!
 //! Every solve starts from the [`Recycler`] guess: the minimal-residual combination of
 //! the step's earlier solutions and the last steps' (re-imaged with this step's matrix).
+//! After the first coupling iteration of a step a solve may also stop at an absolute
+//! residual [`SolveContext::floor`]: the solver sets it to
+//! `fluid.pressure_increment_tolerance` × ‖b − b′‖, so the increment of the pressure from
+//! one coupling iteration to the next is solved to that relative accuracy (often by the
+//! recycled guess alone, without an LU application).
 
 use crate::error::FluidError;
 use faer::linalg::solvers::Solve;

@@ -6,8 +6,11 @@
 //!   freeze xⁿ and build everything that depends on it only — neighbours, operators, free
 //!   surface, the viscous predictor u* (eq. 18), the PPE matrix and its factorisation. Every
 //!   call then imposes the body velocities, builds the PPE right-hand side, solves eq. 19,
-//!   projects (eq. 20) and returns the forces (eq. 36).
-//! * [`FluidSolver::accept`]: direct forcing (eqs. 23–24) and the position update (eq. 22).
+//!   projects (eq. 20) on the fluid particles next to the body and returns the forces
+//!   (eq. 36). Only rows with a fictitious neighbour depend on the body velocities, so
+//!   a later iteration touches those rows, the PPE solve and the body.
+//! * [`FluidSolver::accept`]: the projection of every fluid particle with the last
+//!   iteration's pressure, direct forcing (eqs. 23–24) and the position update (eq. 22).
 //!
 //! [`FluidSolver::step`] chains both for fluid-only runs.
 
