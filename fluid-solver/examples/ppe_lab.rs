@@ -1,8 +1,13 @@
-//! Lab: how well does the sparse LU of an old step's PPE matrix precondition a later one?
+//! Lab: how well does the sparse LU of an old step's PPE matrix precondition a later one,
+//! what do its triangular solves cost, and how much fill would a symmetric ordering have?
 //!
 //! `cargo run -p fluid-solver --release --example ppe_lab -- [SPACING] [STEPS]`
 
+use faer::Side;
 use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, SymmetricOrdering, factorize_symbolic_cholesky,
+};
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 use fluid_solver::pressure::SparseMatrix;
 use fluid_solver::setup;
@@ -74,6 +79,36 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a0 = &matrices[0];
     let n = a0.size();
     println!("n = {n}, nnz = {}", a0.values.len());
+    // Upper triangle of the pattern of A + Aᵀ, CSC.
+    let mut cols: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for i in 0..n {
+        for k in a0.row_offsets[i]..a0.row_offsets[i + 1] {
+            let j = a0.columns[k];
+            let (r, c) = if i <= j { (i, j) } else { (j, i) };
+            cols[c].push(r);
+        }
+    }
+    let mut ptr = vec![0usize];
+    let mut idx = Vec::new();
+    for c in cols.iter_mut() {
+        c.sort_unstable();
+        c.dedup();
+        idx.extend_from_slice(c);
+        ptr.push(idx.len());
+    }
+    let sym = SymbolicSparseColMat::new_checked(n, n, ptr, None, idx);
+    let chol = factorize_symbolic_cholesky(
+        sym.as_ref(),
+        Side::Upper,
+        SymmetricOrdering::Amd,
+        CholeskySymbolicParams::default(),
+    )?;
+    println!(
+        "symmetric ordering: nnz(L) of the Cholesky structure of A + Aᵀ with AMD = {} ({:.1} × nnz(A))",
+        chol.len_val(),
+        chol.len_val() as f64 / a0.values.len() as f64
+    );
+
     let t = Instant::now();
     let lu = lu_of(a0);
     println!("sp_lu: {:.1} ms", 1e3 * t.elapsed().as_secs_f64());

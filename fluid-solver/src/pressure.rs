@@ -630,7 +630,7 @@ impl PreparedSolver {
                 lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(x, n, 1));
                 let mut ax = vec![0.0; n];
                 matrix.multiply(x, &mut ax);
-                let residual = residual_norm(rhs, &ax) / rhs_norm.max(f64::MIN_POSITIVE);
+                let residual = distance(rhs, &ax) / rhs_norm.max(f64::MIN_POSITIVE);
                 let residual = if rhs_norm == 0.0 { 0.0 } else { residual };
                 if !residual.is_finite() || residual > 1e-6 {
                     return Err(FluidError::NotConverged {
@@ -708,7 +708,8 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
         .sum()
 }
 
-fn residual_norm(b: &[f64], ax: &[f64]) -> f64 {
+/// ‖a − b‖ (rows in parallel).
+pub(crate) fn distance(b: &[f64], ax: &[f64]) -> f64 {
     b.par_iter()
         .zip(ax)
         .with_min_len(4096)

@@ -20,7 +20,7 @@ use crate::neighbours::Neighbours;
 use crate::operators::{Operators, Order, Stencil};
 use crate::particles::{Kind, Particles};
 use crate::pressure::{
-    PreparedSolver, Recycler, SolveContext, SolveReport, SolverOptions, SparseMatrix,
+    PreparedSolver, Recycler, SolveContext, SolveReport, SolverOptions, SparseMatrix, distance,
 };
 use crate::stages::{BodyFrame, BodyRow, Stages};
 use crate::timing::{Stage, Timing};
@@ -831,16 +831,6 @@ impl<const D: usize> FluidSolver<D> {
     pub fn free_surface(&self) -> &[bool] {
         self.frame.as_ref().map_or(&[], |f| &f.free_surface)
     }
-}
-
-/// ‖a − b‖.
-fn distance(a: &[f64], b: &[f64]) -> f64 {
-    a.par_iter()
-        .zip(b)
-        .with_min_len(4096)
-        .map(|(x, y)| (x - y) * (x - y))
-        .sum::<f64>()
-        .sqrt()
 }
 
 fn check_finite(
