@@ -1,5 +1,5 @@
-//! Failure handling over the real transport: refused handshakes, non-finite values, a killed
-//! or interrupted participant, concurrent runs. A killed process must be reported by the other
+//! Failure handling over the real transport: refused handshakes, non-finite values, a killed,
+//! hung or interrupted participant, concurrent runs. A killed process must be reported by the other
 //! two within 3 s, naming it, and leave no iceoryx2 node or shared-memory file behind.
 //!
 //! The tests of this file compare the shared-memory directories before and after a run, so
@@ -163,6 +163,84 @@ fn kill_one(victim: &str, signal: &str) {
         let summary = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
         assert!(summary.contains("\"status\": \"failed\""), "{summary}");
     }
+    assert_no_stale_resources(&run_id, &before);
+}
+
+#[test]
+fn a_hung_participant_is_reported_after_the_reply_timeout() {
+    // A fluid that is alive but stops answering (SIGSTOP): with coupling.timeouts.reply = 2 s
+    // the coupler and the structure stop after 2 s (+ one 100 ms poll and the abort), naming
+    // it; once it runs again it sees the abort, exits non-zero and removes its resources.
+    let _guard = serial();
+    let before = shm_entries();
+    let (run_id, out, mut processes) =
+        ModelRun::new(&["time.end=1000.0", "coupling.timeouts.reply=2.0"]).start("hang-fluid");
+    std::thread::sleep(Duration::from_millis(1000));
+    let index = processes
+        .iter()
+        .position(|p| p.name == "fluid")
+        .expect("fluid");
+    let mut fluid = processes.remove(index);
+    let pid = fluid.child.id().to_string();
+    let signal = |name: &str| {
+        let status = std::process::Command::new("kill")
+            .args([name, &pid])
+            .status()
+            .expect("kill");
+        assert!(status.success(), "kill {name} {pid}");
+    };
+    signal("-STOP");
+    let outcomes = wait_all(&mut processes, Duration::from_secs(10));
+    signal("-CONT");
+    let fluid_outcome = wait_all(std::slice::from_mut(&mut fluid), Duration::from_secs(10));
+    let logs: String = outcomes
+        .iter()
+        .chain(&fluid_outcome)
+        .map(|o| format!("--- {} ({:?})\n{}\n", o.name, o.status, o.log))
+        .collect();
+    for o in &outcomes {
+        assert!(
+            o.status.is_some(),
+            "{} still ran after 10 s\n{logs}",
+            o.name
+        );
+        assert!(
+            !o.success(),
+            "{} exited 0 with a hung fluid\n{logs}",
+            o.name
+        );
+        assert!(
+            (2.0..5.0).contains(&o.exited_after),
+            "{} exited {} s after the fluid stopped (reply timeout 2 s)\n{logs}",
+            o.name,
+            o.exited_after
+        );
+        assert!(
+            o.log.contains("`fluid`"),
+            "{} does not name the fluid\n{logs}",
+            o.name
+        );
+    }
+    let coupler = outcomes
+        .iter()
+        .find(|o| o.name == "coupler")
+        .expect("coupler");
+    assert!(
+        coupler
+            .log
+            .contains("participant `fluid` did not answer within 2 s"),
+        "{logs}"
+    );
+    let fluid_outcome = &fluid_outcome[0];
+    assert!(
+        fluid_outcome.status.is_some() && !fluid_outcome.success(),
+        "the resumed fluid must stop with an error\n{logs}"
+    );
+    // What was computed before the hang is on disk.
+    let rows = fsi_tests::harness::read_csv(&out.join("coupling.csv"));
+    assert!(rows.len() > 10, "{} steps logged\n{logs}", rows.len());
+    let summary = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    assert!(summary.contains("\"status\": \"failed\""), "{summary}");
     assert_no_stale_resources(&run_id, &before);
 }
 
