@@ -5,6 +5,7 @@ use crate::kernel::Kernel;
 use crate::neighbours::Neighbours;
 use crate::operators::{Operators, Order, Stencil};
 use crate::particles::{Kind, Particles};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Body force ρ g in the predictor (eq. 18) and in the Neumann wall condition.
@@ -218,6 +219,7 @@ impl Shifting {
         let h = kernel.smoothing_length;
         let cap = 0.1 * spacing;
         let shifts: Vec<[f64; D]> = (0..particles.fluid_count)
+            .into_par_iter()
             .map(|i| {
                 if free_surface[i]
                     || neighbours
