@@ -156,6 +156,33 @@ pub fn wait_all(processes: &mut [Process], timeout: Duration) -> Vec<Outcome> {
         .collect()
 }
 
+/// Asserts that `o`, a survivor of the failure of participant `lost`, exited non-zero after
+/// a time (from the start of the wait) in `seconds` and names `lost` in its log; `logs` (all
+/// logs of the run) goes into the failure message.
+pub fn assert_stopped_naming(o: &Outcome, lost: &str, seconds: std::ops::Range<f64>, logs: &str) {
+    assert!(
+        o.status.is_some(),
+        "{} still ran at the watchdog\n{logs}",
+        o.name
+    );
+    assert!(
+        !o.success(),
+        "{} exited 0 after losing {lost}\n{logs}",
+        o.name
+    );
+    assert!(
+        seconds.contains(&o.exited_after),
+        "{} exited after {:.2} s, expected within {seconds:?} s\n{logs}",
+        o.name,
+        o.exited_after
+    );
+    assert!(
+        o.log.contains(&format!("`{lost}`")),
+        "{} does not name {lost}\n{logs}",
+        o.name
+    );
+}
+
 /// A CSV file as rows of column → value.
 pub fn read_csv(path: &Path) -> Vec<HashMap<String, String>> {
     let text = std::fs::read_to_string(path)

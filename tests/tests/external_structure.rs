@@ -23,8 +23,8 @@
 //! use); if it cannot be made the tests fail and say why.
 
 use fsi_tests::harness::{
-    Outcome, Process, bin, column, nodes_of_run, output_dir, read_csv, repo_root, shm_entries,
-    spawn, unique_run_id, wait_all,
+    Outcome, Process, assert_stopped_naming, bin, column, nodes_of_run, output_dir, read_csv,
+    repo_root, shm_entries, spawn, unique_run_id, wait_all,
 };
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -284,24 +284,8 @@ fn killing_the_python_beam_stops_the_rust_processes_within_3_s() {
     let waited = killed_at.elapsed().as_secs_f64();
     let all = logs(&outcomes);
     for o in outcomes.iter().filter(|o| o.name != "structure") {
-        assert!(o.status.is_some(), "{} still ran after 10 s\n{all}", o.name);
-        assert!(
-            !o.success(),
-            "{} exited 0 after losing the structure\n{all}",
-            o.name
-        );
         // exited_after counts from the start of wait_all, right after the kill.
-        assert!(
-            o.exited_after < 3.0 && o.exited_after <= waited,
-            "{} took {:.2} s\n{all}",
-            o.name,
-            o.exited_after
-        );
-        assert!(
-            o.log.contains("`structure`"),
-            "{} does not name the structure\n{all}",
-            o.name
-        );
+        assert_stopped_naming(o, "structure", 0.0..3.0f64.min(waited + 1e-9), &all);
         println!("{} exited {:.2} s after the kill", o.name, o.exited_after);
     }
     let summary = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");

@@ -5,7 +5,9 @@
 //! The tests of this file compare the shared-memory directories before and after a run, so
 //! they run one at a time (cargo runs test binaries one after another).
 
-use fsi_tests::harness::{ModelRun, column, nodes_of_run, shm_entries, wait_all};
+use fsi_tests::harness::{
+    ModelRun, assert_stopped_naming, column, nodes_of_run, shm_entries, wait_all,
+};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -133,27 +135,7 @@ fn kill_one(victim: &str, signal: &str) {
         .map(|o| format!("--- {} ({:?})\n{}\n", o.name, o.status, o.log))
         .collect();
     for o in outcomes.iter().filter(|o| o.name != victim) {
-        assert!(
-            o.status.is_some(),
-            "{} still ran after 10 s\n{logs}",
-            o.name
-        );
-        assert!(
-            !o.success(),
-            "{} exited 0 after losing {victim}\n{logs}",
-            o.name
-        );
-        assert!(
-            o.exited_after < 3.0 + (waited - 10.0).max(0.0),
-            "{} took {} s\n{logs}",
-            o.name,
-            o.exited_after
-        );
-        assert!(
-            o.log.contains(&format!("`{victim}`")),
-            "{} does not name {victim}\n{logs}",
-            o.name
-        );
+        assert_stopped_naming(o, victim, 0.0..3.0 + (waited - 10.0).max(0.0), &logs);
     }
     // What was computed before the kill is on disk.
     let rows = fsi_tests::harness::read_csv(&out.join("coupling.csv"));
@@ -199,27 +181,8 @@ fn a_hung_participant_is_reported_after_the_reply_timeout() {
         .map(|o| format!("--- {} ({:?})\n{}\n", o.name, o.status, o.log))
         .collect();
     for o in &outcomes {
-        assert!(
-            o.status.is_some(),
-            "{} still ran after 10 s\n{logs}",
-            o.name
-        );
-        assert!(
-            !o.success(),
-            "{} exited 0 with a hung fluid\n{logs}",
-            o.name
-        );
-        assert!(
-            (2.0..5.0).contains(&o.exited_after),
-            "{} exited {} s after the fluid stopped (reply timeout 2 s)\n{logs}",
-            o.name,
-            o.exited_after
-        );
-        assert!(
-            o.log.contains("`fluid`"),
-            "{} does not name the fluid\n{logs}",
-            o.name
-        );
+        // The reply timeout is 2 s; then one poll, the abort and the linger of the coupler.
+        assert_stopped_naming(o, "fluid", 2.0..5.0, &logs);
     }
     let coupler = outcomes
         .iter()
