@@ -321,9 +321,6 @@ impl Participant {
             .ok_or_else(|| DriverError::Protocol("finalize before Finish".into()))?;
         let h = *sample.user_header();
         drop(sample);
-        for peer in Role::ALL {
-            self.endpoint.mark_departed(peer);
-        }
         self.endpoint
             .send(reply_header(&self.endpoint, Command::Finish, &h), &[])?;
         self.endpoint.linger(&[Role::Coupler], LINGER);

@@ -143,6 +143,9 @@ struct Peer {
     notifier: Notifier<Ipc>,
     /// Set once the peer has said Finish or Abort: its departure is then expected.
     departed: bool,
+    /// Set once the peer has sent Abort: it stays only until its readers are done, so
+    /// [`Endpoint::linger`] does not wait for it.
+    aborted: bool,
     /// Messages received while waiting for something else, kept for a later `receive`.
     stash: VecDeque<Received>,
 }
@@ -265,6 +268,7 @@ impl Endpoint {
                 _wake: wake,
                 notifier,
                 departed: false,
+                aborted: false,
                 stash: VecDeque::new(),
             });
         }
@@ -366,9 +370,10 @@ impl Endpoint {
                 while let Ok(Some(sample)) = peer.subscriber.receive() {
                     if sample.user_header().command() == Some(Command::Abort) {
                         peer.departed = true;
+                        peer.aborted = true;
                     }
                 }
-                present |= !peer.departed && peer.data.dynamic_config().number_of_publishers() > 0;
+                present |= !peer.aborted && peer.data.dynamic_config().number_of_publishers() > 0;
             }
             if !present {
                 return;
@@ -388,6 +393,7 @@ impl Endpoint {
                 let header = *sample.user_header();
                 if header.command() == Some(Command::Abort) {
                     peer.departed = true;
+                    peer.aborted = true;
                     return Err(TransportError::Aborted {
                         by: peer.role,
                         status: header.status(),
@@ -461,8 +467,8 @@ impl Endpoint {
         }
     }
 
-    /// Sends an Abort with `status` and `text` to both peers (best effort).
-    /// Sends an Abort and stays until both peers have left (at most [`LINGER`]).
+    /// Sends an Abort with `status` and `text` to both peers and stays until both have left
+    /// or aborted themselves (at most [`LINGER`]).
     pub fn abort(&mut self, status: Status, text: &str) {
         let mut header = self.header(Command::Abort);
         header.status = status as u32;
@@ -526,6 +532,7 @@ impl Endpoint {
                     let header = *sample.user_header();
                     if header.command() == Some(Command::Abort) {
                         peer.departed = true;
+                        peer.aborted = true;
                         return Err(TransportError::Aborted {
                             by: peer.role,
                             status: header.status(),
