@@ -184,7 +184,12 @@ impl Loop {
                 iteration: row.iterations,
                 residual: row.residual_last,
                 residual_relative: relative,
-                residual_rms: rms(&self.residual),
+                // rms(r) = ‖r‖ / √len from the norm just taken.
+                residual_rms: if self.residual.is_empty() {
+                    0.0
+                } else {
+                    row.residual_last / (self.residual.len() as f64).sqrt()
+                },
                 omega,
             })?;
             self.coupler_seconds += coupler_start.elapsed().as_secs_f64();

@@ -670,10 +670,12 @@ class EulerBernoulliBeam:
         load = self.nodal_loads(forces)
         b, g = self.beta, self.gamma
         u, v, a = self.u, self.v, self.a
-        rhs = load + self.M @ (u / (b * dt * dt) + v / (b * dt) + (0.5 / b - 1.0) * a)
+        inertia = self.M @ (u / (b * dt * dt) + v / (b * dt) + (0.5 / b - 1.0) * a)
         if self.hht:
             rhs = (1.0 + self.alpha) * load - self.alpha * self.load + self.alpha * (self.K @ u) \
-                + self.M @ (u / (b * dt * dt) + v / (b * dt) + (0.5 / b - 1.0) * a)
+                + inertia
+        else:
+            rhs = load + inertia
         u1 = self.effective_inverse @ rhs
         a1 = (u1 - u) / (b * dt * dt) - v / (b * dt) - (0.5 / b - 1.0) * a
         v1 = v + dt * ((1.0 - g) * a + g * a1)

@@ -15,6 +15,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let spacing: f64 = args.get(1).map_or(Ok(0.01), |s| s.parse())?;
     let steps: u64 = args.get(2).map_or(Ok(40), |s| s.parse())?;
     let iterations: u32 = args.get(3).map_or(Ok(7), |s| s.parse())?;
+    if iterations == 0 {
+        return Err("ITERATIONS (the third argument) must be at least 1".into());
+    }
     let dt = 5.0e-4 * spacing / 0.01;
     let mut overrides = vec![
         format!("scene.spacing={spacing}"),
@@ -38,13 +41,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let volumes = solver.particles.volume[start..].to_vec();
     let mut krylov = 0;
     let mut krylov_first = 0;
+    let mut velocities = rest.clone();
     for n in 1..=steps {
         for l in 0..iterations {
             // Plate velocity guesses converging geometrically (ratio 0.4, like Aitken) to a
             // step-dependent value of the benchmark's magnitude (~1e-2 m/s changes per step).
             let target = 1e-2 * (0.3 * n as f64).sin();
             let w = target * (1.0 - 0.4f64.powi(l as i32 + 1));
-            let velocities: Vec<f64> = rest
+            velocities = rest
                 .iter()
                 .enumerate()
                 .map(|(k, _)| if k % 2 == 1 { w } else { 0.0 })
@@ -69,7 +73,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             time: n as f64 * dt,
             dt,
         };
-        solver.accept(&info, &rest, &positions, &volumes)?;
+        // Accept with the last iteration's velocities, as the coupler does.
+        solver.accept(&info, &velocities, &positions, &volumes)?;
     }
     let timing = &solver.timing;
     let mean = timing.mean(1);

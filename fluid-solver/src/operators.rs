@@ -163,8 +163,9 @@ impl<const D: usize> Operators<D> {
         let mut out = [0.0; D];
         for (k, &j) in neighbours.range(i).zip(neighbours.of(i)) {
             let difference = field[j as usize] - field[i];
+            let g = self.g(k);
             for a in 0..D {
-                out[a] += self.gradient[k * D + a] * difference;
+                out[a] += g[a] * difference;
             }
         }
         out
@@ -175,7 +176,7 @@ impl<const D: usize> Operators<D> {
         neighbours
             .range(i)
             .zip(neighbours.of(i))
-            .map(|(k, &j)| self.laplacian[k] * (field[j as usize] - field[i]))
+            .map(|(k, &j)| self.a(k) * (field[j as usize] - field[i]))
             .sum()
     }
 }

@@ -624,14 +624,17 @@ impl PreparedSolver {
     ) -> Result<SolveReport, FluidError> {
         let n = matrix.size();
         let rhs_norm = norm(rhs);
+        if rhs_norm == 0.0 {
+            x.fill(0.0);
+            return Ok(SolveReport::default());
+        }
         match self {
             Self::Lu(lu) => {
                 x.copy_from_slice(rhs);
                 lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(x, n, 1));
                 let mut ax = vec![0.0; n];
                 matrix.multiply(x, &mut ax);
-                let residual = distance(rhs, &ax) / rhs_norm.max(f64::MIN_POSITIVE);
-                let residual = if rhs_norm == 0.0 { 0.0 } else { residual };
+                let residual = distance(rhs, &ax) / rhs_norm;
                 if !residual.is_finite() || residual > 1e-6 {
                     return Err(FluidError::NotConverged {
                         step: context.step,
@@ -654,25 +657,27 @@ impl PreparedSolver {
                 matrix,
                 preconditioner,
                 rhs,
+                rhs_norm,
                 x,
                 relax(*tolerance, context.floor, rhs_norm),
                 *max_iterations,
                 context,
             ),
             Self::LaggedLu { lu, options } => {
-                let guess = x.to_vec();
+                // Kept only while a stale LU might have to be replaced and the solve retried.
+                let guess = (lu.built != context.step).then(|| x.to_vec());
                 let options = &SolverOptions {
                     tolerance: relax(options.tolerance, context.floor, rhs_norm),
                     ..*options
                 };
-                let first = gmres(matrix, lu, rhs, x, options, context);
+                let first = gmres(matrix, lu, rhs, rhs_norm, x, options, context);
                 let report = match first {
                     Ok(report) => report,
-                    Err(_) if lu.built != context.step => {
+                    Err(_) if let Some(guess) = guess => {
                         // The stale LU no longer serves: factorise this step's matrix, retry.
                         **lu = LaggedLu::factorise(matrix, context.step, options.single_precision)?;
                         x.copy_from_slice(&guess);
-                        gmres(matrix, lu, rhs, x, options, context)?
+                        gmres(matrix, lu, rhs, rhs_norm, x, options, context)?
                     }
                     Err(e) => return Err(e),
                 };
@@ -685,7 +690,7 @@ impl PreparedSolver {
 
 /// The relative tolerance `tolerance`, loosened to the absolute `floor` on ‖b‖ = `rhs_norm`.
 fn relax(tolerance: f64, floor: f64, rhs_norm: f64) -> f64 {
-    if floor > 0.0 && rhs_norm > 0.0 {
+    if floor > 0.0 {
         tolerance.max(floor / rhs_norm)
     } else {
         tolerance
@@ -728,19 +733,12 @@ fn gmres(
     a: &SparseMatrix,
     m: &LaggedLu,
     b: &[f64],
+    b_norm: f64,
     x: &mut [f64],
     options: &SolverOptions,
     context: SolveContext,
 ) -> Result<SolveReport, FluidError> {
     let n = a.size();
-    let b_norm = norm(b);
-    if b_norm == 0.0 {
-        x.fill(0.0);
-        return Ok(SolveReport {
-            iterations: 0,
-            residual: 0.0,
-        });
-    }
     let tolerance = options.tolerance;
     let mut r = vec![0.0; n];
     let mut iterations = 0;
@@ -866,20 +864,13 @@ fn bicgstab(
     a: &SparseMatrix,
     m: &Preconditioner,
     b: &[f64],
+    b_norm: f64,
     x: &mut [f64],
     tolerance: f64,
     max_iterations: usize,
     context: SolveContext,
 ) -> Result<SolveReport, FluidError> {
     let n = a.size();
-    let b_norm = norm(b);
-    if b_norm == 0.0 {
-        x.fill(0.0);
-        return Ok(SolveReport {
-            iterations: 0,
-            residual: 0.0,
-        });
-    }
     let mut r = vec![0.0; n];
     a.multiply(x, &mut r);
     r.par_iter_mut().zip(b).for_each(|(r, b)| *r = b - *r);

@@ -38,7 +38,6 @@ impl FreeSurface {
         stencil: Stencil<'_, D>,
         operators: &Operators<D>,
     ) -> Vec<bool> {
-        use rayon::prelude::*;
         let particles = stencil.particles;
         (0..particles.fluid_count)
             .into_par_iter()

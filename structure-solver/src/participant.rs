@@ -49,15 +49,6 @@ pub enum StaticLoad {
     Analytic,
 }
 
-/// The serialisable state of a run (for checkpoints).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Checkpoint {
-    /// Accepted structural state.
-    pub state: State,
-    /// Integration parameters.
-    pub parameters: Parameters,
-}
-
 #[derive(Debug)]
 struct Output {
     directory: PathBuf,
@@ -76,7 +67,6 @@ pub struct StructureSolver<const D: usize> {
     trial: State,
     /// Step index of the trial state, if one was computed since the last accept.
     trial_step: Option<u64>,
-    last_report: Option<StepReport>,
     nodal: Vec<f64>,
     output: Option<Output>,
     scene_name: String,
@@ -128,7 +118,6 @@ impl<const D: usize> StructureSolver<D> {
             state,
             stepper,
             trial_step: None,
-            last_report: None,
             nodal: vec![0.0; dofs],
             output: None,
             scene_name: String::new(),
@@ -143,34 +132,6 @@ impl<const D: usize> StructureSolver<D> {
     /// The accepted state.
     pub fn state(&self) -> &State {
         &self.state
-    }
-
-    /// What the Newton loop of the last structure solve did.
-    pub fn last_report(&self) -> Option<StepReport> {
-        self.last_report
-    }
-
-    /// The serialisable run state.
-    pub fn checkpoint(&self) -> Checkpoint {
-        Checkpoint {
-            state: self.state.clone(),
-            parameters: self.stepper.parameters,
-        }
-    }
-
-    /// Continues from a checkpoint of the same model.
-    pub fn restore(&mut self, checkpoint: Checkpoint) -> Result<(), StructureError> {
-        if checkpoint.state.displacement.len() != self.model.dofs() {
-            return Err(StructureError::Length {
-                what: "checkpoint displacement",
-                actual: checkpoint.state.displacement.len(),
-                expected: self.model.dofs(),
-            });
-        }
-        self.stepper = TimeStepper::new(checkpoint.parameters, self.model.dofs());
-        self.state = checkpoint.state;
-        self.trial_step = None;
-        Ok(())
     }
 
     /// Writes `probes.csv` (and at [`StructureSolver::finish_outputs`] the summary) into
@@ -253,7 +214,6 @@ impl<const D: usize> StructureSolver<D> {
         )?;
         self.seconds.solve += elapsed(mapped);
         self.trial_step = Some(step);
-        self.last_report = Some(report);
         self.iterations += 1;
         self.newton_iterations += u64::from(report.iterations);
         Ok(report)

@@ -147,9 +147,17 @@ fn damped_run_under_constant_particle_forces_settles_on_the_static_answer() {
     for v in &volumes {
         assert!((v / 1e-4 - 1.0).abs() < 1e-3);
     }
-    // The library's static answer is the same number.
-    let answer = solver.static_solution(StaticLoad::Applied).unwrap();
-    assert_eq!(answer.probes[0].1, 0.0, "no applied load in this scene");
+    // The library's static answer with the same uniform load applied as the beam's
+    // distributed load (which this run replaced by particle forces) is the same number.
+    let answer = plate_solver(&[])
+        .static_solution(StaticLoad::Applied)
+        .unwrap()
+        .probes[0]
+        .1;
+    assert!(
+        relative_error(answer, expected) < 1e-6,
+        "static answer {answer:e} vs {expected:e}"
+    );
 }
 
 fn write_scene(name: &str, text: &str) -> std::path::PathBuf {
@@ -289,4 +297,19 @@ fn three_dimensional_plate_strip_runs_as_a_participant() {
     // Under the sudden load the plate starts to move down, uniformly across the width.
     let down: Vec<f64> = velocities.chunks_exact(3).map(|v| v[1]).collect();
     assert!(down.iter().all(|v| *v <= 1e-15) && down.iter().any(|v| *v < 0.0));
+    let x: Vec<f64> = geometry.positions.chunks_exact(3).map(|p| p[0]).collect();
+    let scale = down.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    for a in 0..count {
+        for b in a + 1..count {
+            if (x[a] - x[b]).abs() < 1e-12 {
+                assert!(
+                    (down[a] - down[b]).abs() <= 1e-12 * scale,
+                    "particles {a} and {b} at x = {} move differently: {} vs {}",
+                    x[a],
+                    down[a],
+                    down[b]
+                );
+            }
+        }
+    }
 }

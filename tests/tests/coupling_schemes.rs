@@ -132,6 +132,7 @@ fn plain_gauss_seidel_amplifies_the_residual_by_the_added_mass_ratio() {
         run.coupler.log
     );
     let residual = column(&run.iterations(), "residual");
+    assert_eq!(residual.len(), 12, "{residual:?}");
     for w in residual.windows(2) {
         assert!((w[1] / w[0] - mu()).abs() < 1e-6 * mu(), "{residual:?}");
     }

@@ -274,18 +274,16 @@ fn killing_the_python_beam_stops_the_rust_processes_within_3_s() {
         .position(|p| p.name == "structure")
         .expect("structure");
     let pid = processes[victim].child.id().to_string();
-    let killed_at = Instant::now();
     let status = std::process::Command::new("kill")
         .args(["-KILL", &pid])
         .status()
         .expect("kill");
     assert!(status.success());
     let outcomes = wait_all(&mut processes, Duration::from_secs(10));
-    let waited = killed_at.elapsed().as_secs_f64();
     let all = logs(&outcomes);
     for o in outcomes.iter().filter(|o| o.name != "structure") {
         // exited_after counts from the start of wait_all, right after the kill.
-        assert_stopped_naming(o, "structure", 0.0..3.0f64.min(waited + 1e-9), &all);
+        assert_stopped_naming(o, "structure", 0.0..3.0, &all);
         println!("{} exited {:.2} s after the kill", o.name, o.exited_after);
     }
     let summary = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");

@@ -122,20 +122,18 @@ fn kill_one(victim: &str, signal: &str) {
         .position(|p| p.name == victim)
         .expect("victim");
     let pid = processes[index].child.id().to_string();
-    let killed_at = Instant::now();
     let status = std::process::Command::new("kill")
         .args([signal, &pid])
         .status()
         .expect("kill");
     assert!(status.success());
     let outcomes = wait_all(&mut processes, Duration::from_secs(10));
-    let waited = killed_at.elapsed().as_secs_f64();
     let logs: String = outcomes
         .iter()
         .map(|o| format!("--- {} ({:?})\n{}\n", o.name, o.status, o.log))
         .collect();
     for o in outcomes.iter().filter(|o| o.name != victim) {
-        assert_stopped_naming(o, victim, 0.0..3.0 + (waited - 10.0).max(0.0), &logs);
+        assert_stopped_naming(o, victim, 0.0..3.0, &logs);
     }
     // What was computed before the kill is on disk.
     let rows = fsi_tests::harness::read_csv(&out.join("coupling.csv"));

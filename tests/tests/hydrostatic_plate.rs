@@ -133,9 +133,8 @@ fn iterative_coupling_converges_every_step_and_settles_on_the_static_deflection(
         unconverged.is_empty(),
         "steps not converged: {unconverged:?}"
     );
-    // Aitken needs a handful of iterations (≈ 8 here, ≈ 6 at d = 10 mm); hitting the cap of
-    // 100 would already have failed the run.
-    assert!(mean(iterations.iter().copied()) < 20.0, "{iterations:?}");
+    // Aitken needs a handful of iterations (≈ 8 here, ≈ 6 at d = 10 mm); 12 leaves 50 %.
+    assert!(mean(iterations.iter().copied()) < 12.0, "{iterations:?}");
 
     let probes = read_csv(&run.out.join("probes.csv"));
     let time = column(&probes, "time");
@@ -146,9 +145,10 @@ fn iterative_coupling_converges_every_step_and_settles_on_the_static_deflection(
         &run.out.join("structure-summary.json"),
         "static_midspan_deflection",
     );
-    // The structure solver's Timoshenko answer under ρ_f g H + self weight: −7.041e-5 m.
+    // The structure solver's Timoshenko answer under ρ_f g H + self weight: −7.0413e-5 m
+    // (the 20-element closed form, independent of the fluid's resolution).
     assert!(
-        (-7.2e-5..-6.9e-5).contains(&static_answer),
+        (static_answer / -7.0413e-5 - 1.0).abs() < 1e-4,
         "static_midspan_deflection = {static_answer}"
     );
 
