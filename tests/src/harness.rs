@@ -183,6 +183,53 @@ pub fn assert_stopped_naming(o: &Outcome, lost: &str, seconds: std::ops::Range<f
     );
 }
 
+/// The number after `"key":` in a flat JSON file.
+pub fn json_number(path: &Path, key: &str) -> f64 {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let pattern = format!("\"{key}\":");
+    let start = text
+        .find(&pattern)
+        .unwrap_or_else(|| panic!("no {key} in {}", path.display()))
+        + pattern.len();
+    let value: String = text[start..]
+        .trim_start()
+        .chars()
+        .take_while(|c| c.is_ascii_digit() || "+-.eE".contains(*c))
+        .collect();
+    value
+        .parse()
+        .unwrap_or_else(|_| panic!("{key} = `{value}` in {} is not a number", path.display()))
+}
+
+/// Waits until the run's nodes are gone (cleanup after a kill is done by the survivors).
+pub fn assert_no_stale_resources(run_id: &str, before: &[String]) {
+    let deadline = Instant::now() + Duration::from_secs(3);
+    loop {
+        let nodes = nodes_of_run(run_id);
+        let after = shm_entries();
+        let new: Vec<_> = after
+            .iter()
+            .filter(|e| !before.contains(e))
+            .cloned()
+            .collect();
+        if nodes.is_empty() && new.is_empty() {
+            return;
+        }
+        if Instant::now() > deadline {
+            panic!("stale iceoryx2 resources of run {run_id}: nodes {nodes:?}, files {new:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Serialises the tests of one test binary that compare the shared-memory directories
+/// before and after a run (cargo runs test binaries one after another).
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// A CSV file as rows of column → value.
 pub fn read_csv(path: &Path) -> Vec<HashMap<String, String>> {
     let text = std::fs::read_to_string(path)

@@ -23,19 +23,11 @@
 //! use); if it cannot be made the tests fail and say why.
 
 use fsi_tests::harness::{
-    Outcome, Process, assert_stopped_naming, bin, column, nodes_of_run, output_dir, read_csv,
-    repo_root, shm_entries, spawn, unique_run_id, wait_all,
+    Outcome, Process, assert_no_stale_resources, assert_stopped_naming, bin, column, json_number,
+    output_dir, read_csv, repo_root, serial, shm_entries, spawn, unique_run_id, wait_all,
 };
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
-
-/// The tests compare the shared-memory directories before and after a run: one at a time.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 /// Coarse hydrostatic plate: d = 25 mm (plate h = 50 mm = 2 particle layers), Δt = 1.25 ms.
 /// The side walls are widened to 0.1 m = 4 layers on the water's lattice, as in
@@ -166,7 +158,10 @@ fn converged_run(tag: &str, structure: &Structure) -> (f64, f64, f64) {
     (
         last_half_mean(&out),
         per_step,
-        static_answer(&out.join("structure-summary.json")),
+        json_number(
+            &out.join("structure-summary.json"),
+            "static_midspan_deflection",
+        ),
     )
 }
 
@@ -182,25 +177,6 @@ fn last_half_mean(out: &Path) -> f64 {
         .map(|(_, w)| *w)
         .collect();
     half.iter().sum::<f64>() / half.len() as f64
-}
-
-fn static_answer(summary: &Path) -> f64 {
-    let text = std::fs::read_to_string(summary)
-        .unwrap_or_else(|e| panic!("cannot read {}: {e}", summary.display()));
-    // `"static_midspan_deflection": <number>` (no JSON crate in this package's dependencies).
-    let key = "\"static_midspan_deflection\":";
-    let start = text
-        .find(key)
-        .unwrap_or_else(|| panic!("no static_midspan_deflection in {text}"))
-        + key.len();
-    let value: String = text[start..]
-        .trim_start()
-        .chars()
-        .take_while(|c| c.is_ascii_digit() || "+-.eE".contains(*c))
-        .collect();
-    value
-        .parse()
-        .unwrap_or_else(|_| panic!("static_midspan_deflection `{value}` in {text}"))
 }
 
 #[test]
@@ -290,20 +266,5 @@ fn killing_the_python_beam_stops_the_rust_processes_within_3_s() {
     assert!(summary.contains("\"status\": \"failed\""), "{summary}");
     // No iceoryx2 node of the run and no new shared-memory file is left (the survivors clean
     // up the dead node of the killed process).
-    let deadline = Instant::now() + Duration::from_secs(3);
-    loop {
-        let nodes = nodes_of_run(&run_id);
-        let new: Vec<_> = shm_entries()
-            .into_iter()
-            .filter(|e| !before.contains(e))
-            .collect();
-        if nodes.is_empty() && new.is_empty() {
-            break;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "stale iceoryx2 resources of run {run_id}: nodes {nodes:?}, files {new:?}"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    assert_no_stale_resources(&run_id, &before);
 }

@@ -6,37 +6,10 @@
 //! they run one at a time (cargo runs test binaries one after another).
 
 use fsi_tests::harness::{
-    ModelRun, assert_stopped_naming, column, nodes_of_run, shm_entries, wait_all,
+    ModelRun, assert_no_stale_resources, assert_stopped_naming, column, serial, shm_entries,
+    wait_all,
 };
-use std::sync::Mutex;
-use std::time::{Duration, Instant};
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// Waits until the run's nodes are gone (cleanup after a kill is done by the survivors).
-fn assert_no_stale_resources(run_id: &str, before: &[String]) {
-    let deadline = Instant::now() + Duration::from_secs(3);
-    loop {
-        let nodes = nodes_of_run(run_id);
-        let after = shm_entries();
-        let new: Vec<_> = after
-            .iter()
-            .filter(|e| !before.contains(e))
-            .cloned()
-            .collect();
-        if nodes.is_empty() && new.is_empty() {
-            return;
-        }
-        if Instant::now() > deadline {
-            panic!("stale iceoryx2 resources of run {run_id}: nodes {nodes:?}, files {new:?}");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
+use std::time::Duration;
 
 #[test]
 fn a_mismatched_protocol_version_is_refused_at_the_handshake() {

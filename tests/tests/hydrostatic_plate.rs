@@ -9,11 +9,12 @@
 //! about the mean from growing and settle on the structure solver's own static answer; CSS
 //! must blow up, and the coupler must report the step and exit non-zero (paper, Fig. 4).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
 use fsi_tests::harness::{
-    Outcome, bin, column, output_dir, read_csv, repo_root, spawn, unique_run_id, wait_all,
+    Outcome, bin, column, json_number, output_dir, read_csv, repo_root, spawn, unique_run_id,
+    wait_all,
 };
 
 /// d = 25 mm: 0.05 m plate = 2 layers; Δt/d = 0.05 s/m as in the paper's three resolutions;
@@ -78,25 +79,6 @@ fn run(tag: &str, extra: &[&str]) -> Run {
         fluid: outcomes.next().expect("fluid"),
         structure: outcomes.next().expect("structure"),
     }
-}
-
-/// The number after `"key":` in a flat JSON file.
-fn json_number(path: &Path, key: &str) -> f64 {
-    let text = std::fs::read_to_string(path)
-        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-    let pattern = format!("\"{key}\":");
-    let start = text
-        .find(&pattern)
-        .unwrap_or_else(|| panic!("no {key} in {}", path.display()))
-        + pattern.len();
-    let value: String = text[start..]
-        .trim_start()
-        .chars()
-        .take_while(|c| c.is_ascii_digit() || "+-.eE".contains(*c))
-        .collect();
-    value
-        .parse()
-        .unwrap_or_else(|_| panic!("{key} = `{value}` in {} is not a number", path.display()))
 }
 
 fn mean(values: impl Iterator<Item = f64>) -> f64 {
