@@ -34,6 +34,7 @@ fn run(args: Args) -> Result<()> {
     let mut logs = Logs::create(&out)?;
     let mut summary = Summary {
         scene: scene.scene.name.clone(),
+        kind: "coupled".into(),
         dt: scene.time.step,
         ..Summary::default()
     };

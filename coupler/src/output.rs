@@ -115,6 +115,8 @@ pub struct Seconds {
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Summary {
     pub scene: String,
+    /// Always `coupled` (single-solver runs write `fluid-only` or `structure-only`).
+    pub kind: String,
     /// `completed` or `failed`.
     pub status: String,
     /// The error of a failed run.

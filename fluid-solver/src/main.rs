@@ -6,7 +6,8 @@ use fluid_solver::output::OutputWriter;
 use fluid_solver::participant::FluidParticipant;
 use fluid_solver::setup;
 use protocol::cli::{CommonArgs, run_main};
-use protocol::scene::Scene;
+use protocol::scene::{RunKind, Scene};
+use protocol::summary::RunSummary;
 use protocol::{ConnectOptions, drive_fluid};
 use std::process::ExitCode;
 
@@ -60,8 +61,55 @@ fn run_dimension<const D: usize>(args: &Args, scene: Scene) -> Result<()> {
 /// The smallest adaptive Δt, as a fraction of `time.step`.
 const ADAPTIVE_FLOOR: f64 = 0.01;
 
+/// A fluid-only run: writes `summary.json` whether it completes or fails.
 fn standalone<const D: usize>(scene: &Scene, out: &std::path::Path) -> Result<()> {
+    let started = std::time::Instant::now();
+    let mut progress = Progress::default();
+    let result = integrate::<D>(scene, out, &mut progress);
+    let summary = RunSummary {
+        scene: scene.scene.name.clone(),
+        kind: RunKind::FluidOnly.to_string(),
+        status: if result.is_ok() {
+            "completed"
+        } else {
+            "failed"
+        }
+        .into(),
+        error: result.as_ref().err().map(|e| format!("{e:#}")),
+        dimension: D,
+        dt: scene.time.step,
+        steps: progress.steps,
+        simulated_seconds: progress.time,
+        wall_seconds: started.elapsed().as_secs_f64(),
+        details: progress.details,
+    };
+    let written = summary
+        .write(out)
+        .with_context(|| format!("writing summary.json into {}", out.display()));
+    result.and(written.map(|_| ()))
+}
+
+/// What a fluid-only run has done so far, for its summary.
+#[derive(Debug, Default)]
+struct Progress {
+    steps: u64,
+    time: f64,
+    details: serde_json::Value,
+}
+
+fn integrate<const D: usize>(
+    scene: &Scene,
+    out: &std::path::Path,
+    progress: &mut Progress,
+) -> Result<()> {
     let mut solver = setup::solver::<D>(scene, None).context("building the particle set")?;
+    progress.details = serde_json::json!({
+        "fluid_particles": solver.particles.fluid_count,
+        "wall_particles": solver.particles.wall_count,
+        "fictitious_particles": solver.particles.fictitious_count(),
+        "stages": solver.stages.names(),
+        "adaptive": scene.time.adaptive,
+    });
     let time = &scene.time;
     tracing::info!(
         fluid = solver.particles.fluid_count,
@@ -111,6 +159,8 @@ fn standalone<const D: usize>(scene: &Scene, out: &std::path::Path) -> Result<()
             output.flush()?;
             return Err(error);
         }
+        progress.steps = solver.step;
+        progress.time = solver.time;
         output.write_probes(&solver)?;
         output.maybe_write_fields(&solver)?;
         if last_log.elapsed().as_secs_f64() > scene.output.progress_seconds {
@@ -123,6 +173,16 @@ fn standalone<const D: usize>(scene: &Scene, out: &std::path::Path) -> Result<()
     let seconds = started.elapsed().as_secs_f64();
     let particle_steps = (solver.particles.len() as f64) * solver.step as f64;
     let mean = solver.timing.mean(1);
+    if let serde_json::Value::Object(details) = &mut progress.details {
+        details.insert(
+            "microseconds_per_particle_step".into(),
+            (1e6 * seconds / particle_steps).into(),
+        );
+        details.insert(
+            "wall_seconds_per_simulated_second".into(),
+            (seconds / solver.time).into(),
+        );
+    }
     tracing::info!(
         steps = solver.step,
         wall_seconds = seconds,

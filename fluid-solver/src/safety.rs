@@ -26,10 +26,8 @@ pub struct Limit {
     pub detail: String,
 }
 
-/// Viscous limit coefficient (Morris, Fox & Zhu 1997).
-const VISCOUS: f64 = 0.125;
-/// Body-force limit coefficient (Monaghan 1992).
-const BODY_FORCE: f64 = 0.25;
+// The coefficients are the scene's, which checks a fixed Δt against them before a run.
+use protocol::scene::fluid::{BODY_FORCE_LIMIT as BODY_FORCE, VISCOUS_LIMIT as VISCOUS};
 
 /// The limits that apply to `particles` with `stages`, smallest first.
 pub fn limits<const D: usize>(

@@ -17,6 +17,7 @@ pub mod driver;
 pub mod handler;
 pub mod participant;
 pub mod scene;
+pub mod summary;
 pub mod transport;
 pub mod wire;
 

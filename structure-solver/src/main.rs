@@ -3,7 +3,8 @@
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use protocol::cli::{CommonArgs, run_main};
-use protocol::scene::Scene;
+use protocol::scene::{RunKind, Scene};
+use protocol::summary::RunSummary;
 use protocol::{ConnectOptions, drive_structure};
 use std::process::ExitCode;
 use structure_solver::{StaticLoad, StructureSolver};
@@ -63,11 +64,37 @@ fn run_dimension<const D: usize>(args: &Args, scene: &Scene) -> Result<()> {
     let out = args.common.output_directory(scene);
     solver.write_outputs_to(&out)?;
     if args.standalone {
+        let started = std::time::Instant::now();
         let steps = scene.time.steps();
-        solver
+        let result = solver
             .run_standalone(steps, scene.time.step)
-            .context("standalone run")?;
-        solver.finish_outputs()?;
+            .context("standalone run")
+            .and_then(|()| solver.finish_outputs().map_err(anyhow::Error::from));
+        let summary = RunSummary {
+            scene: scene.scene.name.clone(),
+            kind: RunKind::StructureOnly.to_string(),
+            status: if result.is_ok() {
+                "completed"
+            } else {
+                "failed"
+            }
+            .into(),
+            error: result.as_ref().err().map(|e| format!("{e:#}")),
+            dimension: D,
+            dt: scene.time.step,
+            steps: solver.accepted().0,
+            simulated_seconds: solver.accepted().1,
+            wall_seconds: started.elapsed().as_secs_f64(),
+            details: serde_json::json!({
+                "elements": solver.model.elements.len(),
+                "degrees_of_freedom": solver.model.dofs(),
+                "newton_iterations": solver.newton_iterations(),
+            }),
+        };
+        summary
+            .write(&out)
+            .with_context(|| format!("writing summary.json into {}", out.display()))?;
+        result?;
         tracing::info!(steps, out = %out.display(), "standalone run complete");
         return Ok(());
     }

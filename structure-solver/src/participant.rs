@@ -253,6 +253,16 @@ impl<const D: usize> StructureSolver<D> {
         Ok(())
     }
 
+    /// The last accepted step and its time (s).
+    pub fn accepted(&self) -> (u64, f64) {
+        (self.state.step, self.state.time)
+    }
+
+    /// Newton iterations over the whole run.
+    pub fn newton_iterations(&self) -> u64 {
+        self.newton_iterations
+    }
+
     /// The `structure-summary.json` document.
     pub fn summary(&mut self) -> Result<serde_json::Value, StructureError> {
         let analytic = self.static_solution(StaticLoad::Analytic)?;

@@ -1,10 +1,11 @@
 //! The `[coupling]` section: scheme, accelerator, convergence test, timeouts.
 
 use super::{Check, SceneError};
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// How the two solvers are combined within a time step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Scheme {
     /// Block Gauss–Seidel iteration to convergence in every step (the paper's method).
@@ -14,7 +15,7 @@ pub enum Scheme {
 }
 
 /// What to do when a step reaches `max_iterations` without converging.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum OnMaxIterations {
     /// Stop the run with an error naming the step, iteration and residual (default).
@@ -24,21 +25,27 @@ pub enum OnMaxIterations {
 }
 
 /// The accelerator that turns the unrelaxed structural velocity into the next iterate.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Accelerator {
     /// Plain block Gauss–Seidel: u ← ũ.
     None,
     /// Constant under-relaxation u ← u + ω r. Converges on the added-mass model when
     /// ω < 2 / (1 + μ_max).
-    Constant { omega: f64 },
+    Constant {
+        /// Relaxation factor ω, in [1e-6, 2].
+        #[schemars(range(min = 1e-6, max = 2.0))]
+        omega: f64,
+    },
     /// Aitken's dynamic relaxation (paper eq. 45, sign-corrected residual).
     Aitken {
         /// ω⁰, used in the first iteration of every step (default 0.1, the paper's value).
         #[serde(default = "default_initial_omega")]
+        #[schemars(range(min = 1e-06, max = 2.0))]
         initial: f64,
         /// |ω| is clamped to this bound (default 2).
         #[serde(default = "default_omega_bound")]
+        #[schemars(range(min = 1e-06, max = 100.0))]
         bound: f64,
         /// If true (default false), the first iteration of a step uses
         /// min(initial, |ω of the last step|) instead of `initial`.
@@ -52,16 +59,20 @@ pub enum Accelerator {
     IqnIls {
         /// Relaxation of the very first iteration, before any difference exists (default 0.1).
         #[serde(default = "default_initial_omega")]
+        #[schemars(range(min = 1e-06, max = 2.0))]
         initial: f64,
         /// Steps whose columns are kept for the following steps (default 0).
         #[serde(default)]
+        #[schemars(range(min = 0, max = 100))]
         reuse_steps: u32,
         /// A column is dropped when orthogonalising it leaves less than this fraction of its
         /// norm (QR filter; default 1e-8).
         #[serde(default = "default_filter")]
+        #[schemars(range(min = 1e-16, max = 0.5))]
         filter: f64,
         /// At most this many columns, newest first (default 100).
         #[serde(default = "default_max_columns")]
+        #[schemars(range(min = 1, max = 10000))]
         max_columns: u32,
     },
 }
@@ -91,7 +102,7 @@ impl Default for Accelerator {
 }
 
 /// How the convergence measures are combined.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default, Serialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Require {
     /// Converged when any configured measure is met (e.g. relative, with an absolute floor).
@@ -102,14 +113,16 @@ pub enum Require {
 }
 
 /// Convergence test on the residual r = ũ − u of the fictitious-particle velocities.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Convergence {
     /// ‖r^l‖ / ‖r^1‖ < relative (the paper: 1e-3). Default 1e-3.
     #[serde(default = "default_relative")]
+    #[schemars(range(min = 1e-14, max = 1.0))]
     pub relative: Option<f64>,
     /// RMS of r over all components < absolute (m/s). Default: not used.
     #[serde(default)]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub absolute: Option<f64>,
     /// Combine the measures with `any` (default) or `all`.
     #[serde(default)]
@@ -131,14 +144,16 @@ impl Default for Convergence {
 }
 
 /// Timeouts that detect a participant that is gone or hangs.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Timeouts {
     /// Seconds to wait for all participants to connect and complete the handshake. Default 60.
     #[serde(default = "default_startup")]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub startup: f64,
     /// Seconds to wait for one reply of a live peer before declaring it hung. Default 600.
     #[serde(default = "default_reply")]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub reply: f64,
 }
 
@@ -159,7 +174,7 @@ impl Default for Timeouts {
 }
 
 /// The `[coupling]` section.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Coupling {
     /// `implicit` (default) or `explicit` (CSS).
@@ -167,9 +182,11 @@ pub struct Coupling {
     pub scheme: Scheme,
     /// At least this many iterations per step (default 1).
     #[serde(default = "default_min_iterations")]
+    #[schemars(range(min = 1))]
     pub min_iterations: u32,
     /// At most this many iterations per step (default 100).
     #[serde(default = "default_max_iterations")]
+    #[schemars(range(min = 1, max = 100000))]
     pub max_iterations: u32,
     /// `fail` (default) or `continue` when `max_iterations` is reached.
     #[serde(default = "default_on_max")]
@@ -181,6 +198,7 @@ pub struct Coupling {
     /// The run is declared divergent (error, non-zero exit) when the RMS interface velocity
     /// exceeds this value (m/s). Default: only non-finite values are an error.
     #[serde(default)]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub velocity_limit: Option<f64>,
     #[serde(default)]
     pub timeouts: Timeouts,

@@ -21,10 +21,11 @@
 //! `[time].step` (standalone) or from the coupler.
 
 use super::{Check, SceneError, SceneInfo};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// A physical effect of the fluid step. Each is a stage built only when listed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Effect {
     /// Body force ρ g (eq. 18), g from `scene.gravity`.
@@ -47,7 +48,7 @@ pub enum Effect {
 }
 
 /// The SPH smoothing kernel.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum KernelKind {
     /// Wendland C2, support 2h (default).
@@ -58,7 +59,7 @@ pub enum KernelKind {
 }
 
 /// How free-surface particles meet a wall (`fluid.wall_contact`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum WallContact {
     /// A free-surface particle within one spacing of a wall loses the velocity component
@@ -72,7 +73,7 @@ pub enum WallContact {
 }
 
 /// How the pressure Poisson equation is solved.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum PressureSolverKind {
     /// Sparse LU (faer), factorised once per step and reused by every coupling iteration.
@@ -91,7 +92,7 @@ pub enum PressureSolverKind {
 
 /// An axis-aligned box `[min, max]` (m), filled with particles at the lattice cell centres
 /// `min + (k + ½) d`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Block {
     /// Lower corner (m), one component per dimension.
@@ -106,18 +107,19 @@ pub struct Block {
 /// The top face of a water block displaced to max + amplitude · cos(2π (x − min_x) / length)
 /// along the first axis; the lattice is stretched vertically to fill it, the particle
 /// volumes with it (the mass per column follows the local depth).
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Wave {
     /// Amplitude (m), below the block's height.
     pub amplitude: f64,
     /// Wavelength along the first axis (m); twice the tank length for the first sloshing mode.
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub length: f64,
 }
 
 /// A rigid body made of fictitious particles at rest, for fluid-only runs (the structure
 /// provides the bodies in coupled runs).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RigidBody {
     /// Lower corner (m).
@@ -131,7 +133,7 @@ pub struct RigidBody {
 }
 
 /// What a fluid probe measures.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum FluidProbeKind {
     /// The leading edge of the liquid along `direction`: the largest coordinate of a fluid
@@ -147,7 +149,7 @@ pub enum FluidProbeKind {
 }
 
 /// A fluid probe: one column of `fluid-probes.csv`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FluidProbe {
     /// Column name (letters, digits, `_`).
@@ -168,18 +170,26 @@ fn default_direction() -> String {
     "+x".to_string()
 }
 
+/// Viscous limit coefficient of Δt ≤ C h² / ν (Morris, Fox & Zhu 1997).
+pub const VISCOUS_LIMIT: f64 = 0.125;
+/// Body-force limit coefficient of Δt ≤ C √(h / |g|) (Monaghan 1992).
+pub const BODY_FORCE_LIMIT: f64 = 0.25;
+
 /// The `[fluid]` section.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Fluid {
     /// Rest density ρ_f (kg/m³). Default 1000.
     #[serde(default = "default_density")]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub density: f64,
     /// Dynamic viscosity μ (Pa·s). Default 1e-3 (water).
     #[serde(default = "default_viscosity")]
+    #[schemars(range(min = 0.0))]
     pub viscosity: f64,
     /// Smoothing length over particle spacing, h / d, in [1, 2]. Default 1.3.
     #[serde(default = "default_smoothing_ratio")]
+    #[schemars(range(min = 1.0, max = 2.0))]
     pub smoothing_ratio: f64,
     /// Smoothing kernel. Default `"wendland-c2"`.
     #[serde(default)]
@@ -206,6 +216,7 @@ pub struct Fluid {
     pub pressure_solver: PressureSolverKind,
     /// Relative residual ‖b − A p‖ / ‖b‖ at which the Krylov solver stops. Default 1e-9.
     #[serde(default = "default_pressure_tolerance")]
+    #[schemars(extend("exclusiveMinimum" = 0, "maximum" = 0.01))]
     pub pressure_tolerance: f64,
     /// Coupling iterations after the first of a step: the Krylov solve also stops once
     /// ‖b − A p‖ ≤ this × ‖b − b′‖, with b′ the previous iteration's right-hand side (the
@@ -213,21 +224,26 @@ pub struct Fluid {
     /// accepted iterate's residual shrinks with the coupling residual). In [0, 0.1]; 0
     /// keeps `pressure_tolerance` for every solve. Default 1e-3.
     #[serde(default = "default_pressure_increment_tolerance")]
+    #[schemars(range(min = 0.0, max = 0.1))]
     pub pressure_increment_tolerance: f64,
     /// Krylov iteration limit per solve. Default 2000.
     #[serde(default = "default_pressure_max_iterations")]
+    #[schemars(range(min = 1, max = 1000000))]
     pub pressure_max_iterations: u64,
     /// `lagged-lu` only: the LU is refactorised at the next step once a solve needed more
     /// than this many GMRES iterations, in [1, 100]. Default 4.
     #[serde(default = "default_pressure_refactor_iterations")]
+    #[schemars(range(min = 1, max = 100))]
     pub pressure_refactor_iterations: u64,
     /// `lagged-lu` only: the LU is refactorised at the latest after this many steps, in
     /// [1, 100 000]. Default 200.
     #[serde(default = "default_pressure_refactor_steps")]
+    #[schemars(range(min = 1, max = 100000))]
     pub pressure_refactor_steps: u64,
     /// Recent PPE solutions (of earlier steps and coupling iterations) whose span gives the
     /// first guess of a solve, in [0, 64]; 0 keeps only the current step's. Default 8.
     #[serde(default = "default_pressure_recycled_solutions")]
+    #[schemars(range(min = 0, max = 64))]
     pub pressure_recycled_solutions: u64,
     /// `lagged-lu` only: factorise in single precision (f32 factors; the Krylov solver and
     /// its tolerance stay in f64). Halves the cost of a preconditioner application; the
@@ -237,12 +253,14 @@ pub struct Fluid {
     /// A fluid particle is on the free surface when its uncorrected ∇·r falls below this
     /// fraction of the dimension (Lind et al. 2012 use 0.75). Default 0.75.
     #[serde(default = "default_free_surface_threshold")]
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub free_surface_threshold: f64,
     /// A fluid particle is also on the free surface when a cone of this half-angle (degrees)
     /// around it holds no particle within the kernel support: the air gaps that wall
     /// particles hide from ∇·r where the surface meets a wall. In [0, 90]; 0 turns the test
     /// off. Default 45.
     #[serde(default = "default_free_surface_cone_angle")]
+    #[schemars(range(min = 0.0, max = 90.0))]
     pub free_surface_cone_angle: f64,
     /// How free-surface particles meet walls: `inelastic` (default) or `attached`.
     #[serde(default)]
@@ -250,6 +268,7 @@ pub struct Fluid {
     /// Particle shifting coefficient A of δr = −A h |u| Δt ∇C (Lind et al. 2012 with the
     /// velocity scaling of Skillen et al. 2013), in [0, 10]. Default 2.
     #[serde(default = "default_shifting_coefficient")]
+    #[schemars(range(min = 0.0, max = 10.0))]
     pub shifting_coefficient: f64,
     /// Relaxation coefficient α of the density-invariance term of the PPE source (Asai et
     /// al. 2012): ρ/Δt ∇·u* + α ρ (1 − σ/σ⁰)/Δt² on interior rows, σ the kernel-summation
@@ -257,18 +276,22 @@ pub struct Fluid {
     /// free projection loses to drift (a dam break lost 5 % in 0.25 s without it). In
     /// [0, 1]; 0 turns it off. Default 0.01.
     #[serde(default = "default_density_relaxation")]
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub density_relaxation: f64,
     /// `collisions`: pairs of fluid particles closer than this fraction of the spacing that
     /// approach each other collide, in [0.05, 0.99]. Default 0.7.
     #[serde(default = "default_collision_distance")]
+    #[schemars(range(min = 0.05, max = 0.99))]
     pub collision_distance: f64,
     /// `collisions`: coefficient of restitution of a collision, in [0, 1] (0: the pair
     /// moves on with its common normal velocity; 1: elastic). Default 0.2.
     #[serde(default = "default_collision_restitution")]
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub collision_restitution: f64,
     /// Reciprocal condition number of the SPH(2) moment matrix below which a particle falls
     /// back to the first-order corrected operators. Default 1e-6.
     #[serde(default = "default_conditioning_floor")]
+    #[schemars(range(min = 0.0, max = 0.01))]
     pub conditioning_floor: f64,
 }
 
@@ -562,6 +585,55 @@ impl Fluid {
                 }
             }
         }
+        // Water may touch walls and bodies but not share particles with them.
+        let d = scene.spacing;
+        let water = self.blocks.iter().enumerate().map(|(i, b)| {
+            (
+                format!("fluid.blocks.{i}"),
+                b.min.as_slice(),
+                b.max.as_slice(),
+            )
+        });
+        let solids: Vec<(String, &[f64], &[f64])> = self
+            .walls
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                (
+                    format!("fluid.walls.{i}"),
+                    b.min.as_slice(),
+                    b.max.as_slice(),
+                )
+            })
+            .chain(self.rigid_bodies.iter().enumerate().map(|(i, b)| {
+                (
+                    format!("fluid.rigid_bodies.{i}"),
+                    b.min.as_slice(),
+                    b.max.as_slice(),
+                )
+            }))
+            .collect();
+        let water: Vec<_> = water.collect();
+        for (i, (key, min, max)) in water.iter().enumerate() {
+            let others = water[..i].iter().chain(solids.iter());
+            for (other, omin, omax) in others {
+                if overlap(min, max, omin, omax, d) {
+                    return Err(check.error(
+                        key.clone(),
+                        format!("overlaps `{other}` by more than half a spacing: water may touch walls, bodies and other water blocks but not fill the same space"),
+                    ));
+                }
+            }
+        }
+        let (domain_min, domain_max) = self.domain(scene.dimension);
+        for (key, min, max) in solids.iter().filter(|(k, _, _)| k.contains("rigid_bodies")) {
+            if !inside(min, max, &domain_min, &domain_max, d) {
+                return Err(check.error(
+                    key.clone(),
+                    format!("lies outside the fluid domain (the box of the water blocks and walls, {domain_min:?} to {domain_max:?}): no fluid can reach it"),
+                ));
+            }
+        }
         if !self.rigid_bodies.is_empty() && !self.has(Effect::FictitiousBodies) {
             return Err(check.error(
                 "fluid.rigid_bodies",
@@ -569,6 +641,31 @@ impl Fluid {
             ));
         }
         Ok(())
+    }
+}
+
+/// The boxes [amin, amax] and [bmin, bmax] share more than half a spacing in every axis.
+fn overlap(amin: &[f64], amax: &[f64], bmin: &[f64], bmax: &[f64], d: f64) -> bool {
+    (0..amin.len()).all(|a| amax[a].min(bmax[a]) - amin[a].max(bmin[a]) > 0.5 * d)
+}
+
+/// [min, max] lies within [dmin, dmax] widened by one spacing.
+pub(crate) fn inside(min: &[f64], max: &[f64], dmin: &[f64], dmax: &[f64], d: f64) -> bool {
+    (0..min.len()).all(|a| min[a] >= dmin[a] - d && max[a] <= dmax[a] + d)
+}
+
+impl Fluid {
+    /// The fluid domain: the bounding box of the water blocks and walls.
+    pub fn domain(&self, dimension: usize) -> (Vec<f64>, Vec<f64>) {
+        let mut lo = vec![f64::INFINITY; dimension];
+        let mut hi = vec![f64::NEG_INFINITY; dimension];
+        for b in self.blocks.iter().chain(&self.walls) {
+            for a in 0..dimension {
+                lo[a] = lo[a].min(b.min[a]);
+                hi[a] = hi[a].max(b.max[a]);
+            }
+        }
+        (lo, hi)
     }
 }
 

@@ -10,9 +10,11 @@
 
 pub mod coupling;
 pub mod fluid;
+pub mod reference;
 pub mod structure;
 
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -24,22 +26,22 @@ pub use structure::Structure;
 #[derive(Debug, Clone, PartialEq)]
 pub struct SceneError {
     pub file: PathBuf,
+    /// Line of the key in the file (1-based), where the file has it.
+    pub line: Option<usize>,
     pub key: String,
     pub message: String,
 }
 
 impl fmt::Display for SceneError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file.display())?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+        }
         if self.key.is_empty() {
-            write!(f, "{}: {}", self.file.display(), self.message)
+            write!(f, ": {}", self.message)
         } else {
-            write!(
-                f,
-                "{}: key `{}`: {}",
-                self.file.display(),
-                self.key,
-                self.message
-            )
+            write!(f, ": key `{}`: {}", self.key, self.message)
         }
     }
 }
@@ -61,6 +63,7 @@ impl Check {
     pub fn error(&self, key: impl Into<String>, message: impl Into<String>) -> SceneError {
         SceneError {
             file: self.file.clone(),
+            line: None,
             key: key.into(),
             message: message.into(),
         }
@@ -124,30 +127,35 @@ impl Check {
 }
 
 /// The `[scene]` section: what every process needs to know.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SceneInfo {
     /// A short name used in logs and output file headers.
     pub name: String,
     /// Spatial dimension: 2 or 3. In 2D all extensive quantities are per unit depth (1 m).
+    #[schemars(range(min = 2, max = 3))]
     pub dimension: usize,
     /// Particle spacing d (m): fluid lattice and fictitious particles of the bodies.
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub spacing: f64,
     /// Gravitational acceleration vector (m/s²), one component per dimension.
     pub gravity: Vec<f64>,
 }
 
 /// The `[time]` section.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Time {
     /// Time step Δt (s); with `adaptive`, the largest one.
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub step: f64,
     /// Simulated end time (s); the run takes round(end / step) steps (fixed Δt).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub end: f64,
-    /// Courant number C of the fluid's advective limit Δt ≤ C h / |u|max, in (0, 1].
+    /// Courant number C of the fluid's advective limit Δt ≤ C h / |u|max, in [0.001, 1].
     /// Default 0.25.
     #[serde(default = "default_courant")]
+    #[schemars(range(min = 0.001, max = 1.0))]
     pub courant: f64,
     /// Fluid-only runs: take Δt = min(`step`, the fluid's stability limits) every step
     /// instead of stopping when `step` exceeds a limit; a limit below `step`/100 stops the
@@ -168,7 +176,7 @@ impl Time {
 }
 
 /// The `[output]` section. Every process writes into the same directory.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Output {
     /// Output directory; the run script's `--out` overrides it. Default `out/<scene name>`.
@@ -176,9 +184,11 @@ pub struct Output {
     pub directory: Option<PathBuf>,
     /// Write particle fields (VTU) every this many steps; 0 = never. Default 0.
     #[serde(default)]
+    #[schemars(range(min = 0))]
     pub fields_every: u64,
     /// Seconds between progress lines on the coupler's log. Default 10 s.
     #[serde(default = "default_progress_seconds")]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub progress_seconds: f64,
 }
 
@@ -196,8 +206,29 @@ impl Default for Output {
     }
 }
 
+/// The kind of run a scene asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunKind {
+    /// Fluid, structure and coupler.
+    Coupled,
+    /// The fluid solver alone (`fluid-solver --standalone`).
+    FluidOnly,
+    /// The structure solver alone (`structure-solver --standalone`).
+    StructureOnly,
+}
+
+impl fmt::Display for RunKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            RunKind::Coupled => "coupled",
+            RunKind::FluidOnly => "fluid-only",
+            RunKind::StructureOnly => "structure-only",
+        })
+    }
+}
+
 /// A whole scene, parsed and validated.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scene {
     pub scene: SceneInfo,
@@ -231,22 +262,45 @@ impl Scene {
     /// As [`Scene::load`], from text already in memory (`path` is used in messages).
     pub fn parse(text: &str, path: &Path, overrides: &[String]) -> Result<Scene, SceneError> {
         let check = Check::new(path);
+        // TOML syntax errors carry their own line and column in the message.
         let mut table: toml::Table = text
             .parse()
             .map_err(|e: toml::de::Error| check.error("", format!("not valid TOML: {e}")))?;
         for item in overrides {
-            apply_override(&mut table, item).map_err(|m| check.error(item.clone(), m))?;
+            apply_override(&mut table, item)
+                .map_err(|m| check.error(item.clone(), format!("bad --set: {m}")))?;
         }
+        let located = |mut error: SceneError| {
+            // A key that an override set is named by the override, not by a file line.
+            let overridden = overrides.iter().any(|o| {
+                o.split_once('=')
+                    .is_some_and(|(k, _)| error.key.starts_with(k.trim()))
+            });
+            if !overridden {
+                error.line = line_of(text, &error.key);
+            }
+            error
+        };
         let deserializer = toml::Value::Table(table);
         let mut scene: Scene = serde_path_to_error::deserialize(deserializer).map_err(|e| {
-            let key = e.path().to_string();
-            check.error(
-                if key == "." { String::new() } else { key },
-                e.into_inner().to_string(),
+            // serde_path_to_error writes array elements as `a[0]`; keys here are `a.0`.
+            let key = e.path().to_string().replace('[', ".").replace(']', "");
+            located(
+                check.error(
+                    if key == "." { String::new() } else { key },
+                    // The key names where; drop the deserializer's trailing "in `table`" lines.
+                    e.into_inner()
+                        .to_string()
+                        .lines()
+                        .next()
+                        .unwrap_or_default()
+                        .trim()
+                        .to_string(),
+                ),
             )
         })?;
         scene.path = path.to_path_buf();
-        scene.validate(&check)?;
+        scene.validate(&check).map_err(located)?;
         Ok(scene)
     }
 
@@ -271,7 +325,156 @@ impl Scene {
         if let Some(coupling) = &self.coupling {
             coupling.validate(check)?;
         }
+        if let Some(fluid) = &self.fluid {
+            self.check_fluid_time_step(check, fluid)?;
+            if let Some(structure) = &self.structure {
+                self.check_beams_in_fluid(check, fluid, structure)?;
+            }
+        }
         Ok(())
+    }
+
+    /// A fixed Δt within the fluid's viscous and body-force limits (the advective limit
+    /// depends on the flow and is checked by the fluid at every step).
+    fn check_fluid_time_step(&self, check: &Check, fluid: &Fluid) -> Result<(), SceneError> {
+        if self.time.adaptive {
+            return Ok(());
+        }
+        let h = fluid.smoothing_ratio * self.scene.spacing;
+        let g = self.scene.gravity.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let nu = fluid.viscosity / fluid.density;
+        let mut limits = Vec::new();
+        if fluid.has(fluid::Effect::Viscosity) && nu > 0.0 {
+            limits.push((
+                fluid::VISCOUS_LIMIT * h * h / nu,
+                format!("viscous limit 0.125 h²/ν (h = {h:.4e} m, ν = {nu:.3e} m²/s)"),
+            ));
+        }
+        if fluid.has(fluid::Effect::Gravity) && g > 0.0 {
+            limits.push((
+                fluid::BODY_FORCE_LIMIT * (h / g).sqrt(),
+                format!("body-force limit 0.25 √(h/|g|) (h = {h:.4e} m, |g| = {g} m/s²)"),
+            ));
+        }
+        for (bound, name) in limits {
+            if self.time.step > bound * (1.0 + 1e-9) {
+                return Err(check.error(
+                    "time.step",
+                    format!(
+                        "Δt = {} s exceeds the fluid's {name} = {bound:.4e} s; choose time.step ≤ {bound:.4e} (or, fluid only, time.adaptive = true)",
+                        self.time.step
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Every beam of a coupled scene lies within the fluid domain and no water block fills
+    /// its section (axis-aligned beams; the section of an oblique beam is not checked).
+    fn check_beams_in_fluid(
+        &self,
+        check: &Check,
+        fluid: &Fluid,
+        structure: &Structure,
+    ) -> Result<(), SceneError> {
+        let dim = self.scene.dimension;
+        let d = self.scene.spacing;
+        let (dmin, dmax) = fluid.domain(dim);
+        for (i, beam) in structure.beams.iter().enumerate() {
+            let key = format!("structure.beams.{i}");
+            let axis: Vec<f64> = (0..dim).map(|a| beam.end[a] - beam.start[a]).collect();
+            let along = (0..dim).filter(|&a| axis[a].abs() > 1e-12).count();
+            let half = if dim == 2 {
+                0.5 * beam.height
+            } else {
+                0.5 * beam.height.max(beam.width.unwrap_or(0.0))
+            };
+            let (mut lo, mut hi) = (vec![0.0; dim], vec![0.0; dim]);
+            for a in 0..dim {
+                let (s, e) = (beam.start[a], beam.end[a]);
+                let widen = if axis[a].abs() > 1e-12 { 0.0 } else { half };
+                lo[a] = s.min(e) - widen;
+                hi[a] = s.max(e) + widen;
+            }
+            if !fluid::inside(&lo, &hi, &dmin, &dmax, d) {
+                return Err(check.error(
+                    format!("{key}.start"),
+                    format!("the beam ({lo:?} to {hi:?}) lies outside the fluid domain (the box of the water blocks and walls, {dmin:?} to {dmax:?}): no fluid can load it"),
+                ));
+            }
+            if along != 1 {
+                continue;
+            }
+            if dim == 2 {
+                // The in-plane section is exactly [lo, hi] for an axis-aligned 2D beam.
+                for (b, block) in fluid.blocks.iter().enumerate() {
+                    let shared = (0..dim)
+                        .all(|a| hi[a].min(block.max[a]) - lo[a].max(block.min[a]) > 0.5 * d);
+                    if shared {
+                        return Err(check.error(
+                            format!("fluid.blocks.{b}"),
+                            format!("overlaps beam `{key}` ({lo:?} to {hi:?}) by more than half a spacing: the structure's fictitious particles fill that space"),
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Which processes the scene needs, decided from its sections: `[fluid]` and
+    /// `[structure]` make a coupled run (with the `[coupling]` defaults if the section is
+    /// absent), one of them alone a single-solver run.
+    pub fn kind(&self) -> Result<RunKind, SceneError> {
+        let check = Check::new(&self.path);
+        match (&self.fluid, &self.structure) {
+            (Some(_), Some(_)) => Ok(RunKind::Coupled),
+            (Some(_), None) | (None, Some(_)) if self.coupling.is_some() => Err(check.error(
+                "coupling",
+                "a [coupling] section needs both a [fluid] and a [structure] section",
+            )),
+            (Some(_), None) => Ok(RunKind::FluidOnly),
+            (None, Some(_)) => Ok(RunKind::StructureOnly),
+            (None, None) => Err(check.error(
+                "",
+                "the scene has neither a [fluid] nor a [structure] section: nothing to simulate",
+            )),
+        }
+    }
+
+    /// The scene as a complete TOML file: every key with its value after the overrides,
+    /// defaults filled in. It parses back to the same scene; participants and reports read
+    /// it instead of applying `--set` themselves.
+    pub fn resolved_toml(&self, overrides: &[String]) -> String {
+        let mut text = format!(
+            "# Resolved scene: {} with every default filled in",
+            self.path.display()
+        );
+        if overrides.is_empty() {
+            text.push_str(
+                ".
+",
+            );
+        } else {
+            text.push_str(
+                " and the overrides
+",
+            );
+            for o in overrides {
+                text.push_str(&format!(
+                    "#   --set {o}
+"
+                ));
+            }
+        }
+        text.push_str(
+            "# Written by `fsi-scene check`; the scene-file reference is SCENES.md.
+
+",
+        );
+        text.push_str(&toml::to_string(self).expect("a scene always serialises to TOML"));
+        text
     }
 
     /// The `[fluid]` section, or an error naming the file if the scene has none.
@@ -302,6 +505,40 @@ impl Scene {
             .clone()
             .unwrap_or_else(|| PathBuf::from("out").join(&self.scene.name))
     }
+}
+
+/// The line (1-based) of the dotted `key` in the TOML `text`: of the key itself, or of its
+/// nearest enclosing table or array element that the file has (a missing key is reported at
+/// its table). `None` if the text has no part of the path.
+fn line_of(text: &str, key: &str) -> Option<usize> {
+    use toml::de::{DeTable, DeValue};
+    let root = DeTable::parse(text).ok()?;
+    let mut span: Option<std::ops::Range<usize>> = None;
+    let mut table = Some(root.get_ref());
+    let mut array: Option<&[toml::Spanned<DeValue>]> = None;
+    for part in key.split('.').filter(|p| !p.is_empty()) {
+        let next = if let Some(t) = table.take() {
+            t.iter()
+                .find(|(k, _)| k.get_ref().as_ref() == part)
+                .map(|(k, v)| (k.span(), v))
+        } else if let Some(a) = array.take() {
+            part.parse::<usize>()
+                .ok()
+                .and_then(|i| a.get(i))
+                .map(|v| (v.span(), v))
+        } else {
+            None
+        };
+        let Some((at, value)) = next else { break };
+        span = Some(at);
+        match value.get_ref() {
+            DeValue::Table(t) => table = Some(t),
+            DeValue::Array(a) => array = Some(&a[..]),
+            _ => {}
+        }
+    }
+    let start = span?.start;
+    Some(text[..start.min(text.len())].matches('\n').count() + 1)
 }
 
 /// Applies one `key=value` override to a TOML table.
@@ -372,5 +609,98 @@ pub(crate) mod test_support {
             let error = parse(text, file, &[set]).expect_err(set);
             assert_eq!(error.key, key, "{set}: {error}");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_support::parse;
+    use super::{RunKind, Scene};
+    use std::path::{Path, PathBuf};
+
+    fn scene_files() -> Vec<PathBuf> {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes");
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .expect("the scenes directory")
+            .map(|e| e.expect("a directory entry").path())
+            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+            .collect();
+        files.sort();
+        assert!(files.len() >= 6, "scenes: {files:?}");
+        files
+    }
+
+    #[test]
+    fn every_scene_resolves_to_a_file_that_parses_back_to_the_same_scene() {
+        for file in scene_files() {
+            let overrides = vec!["time.end=0.25".to_string()];
+            let scene = Scene::load(&file, &overrides).expect("a committed scene is valid");
+            let resolved = scene.resolved_toml(&overrides);
+            assert!(resolved.contains("#   --set time.end=0.25"), "{resolved}");
+            let again = Scene::parse(&resolved, Path::new("resolved.toml"), &[])
+                .unwrap_or_else(|e| panic!("{}: {e}\n{resolved}", file.display()));
+            assert_eq!(again.time.end, 0.25);
+            assert_eq!(
+                toml::to_string(&again).unwrap(),
+                toml::to_string(&scene).unwrap(),
+                "{}",
+                file.display()
+            );
+        }
+    }
+
+    #[test]
+    fn the_kind_of_run_follows_from_the_sections() {
+        for file in scene_files() {
+            let scene = Scene::load(&file, &[]).unwrap();
+            let expected = match (scene.fluid.is_some(), scene.structure.is_some()) {
+                (true, true) => RunKind::Coupled,
+                (true, false) => RunKind::FluidOnly,
+                _ => RunKind::StructureOnly,
+            };
+            assert_eq!(scene.kind().unwrap(), expected, "{}", file.display());
+        }
+        let plate = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/hydrostatic-plate.toml"),
+        )
+        .unwrap();
+        // Without [structure], a [coupling] section has nothing to couple.
+        let start = plate.find("[structure]").unwrap();
+        let end = plate.find("[coupling]").unwrap();
+        let fluid_only = format!("{}{}", &plate[..start], &plate[end..]);
+        let error = parse(&fluid_only, "f.toml", &[])
+            .unwrap()
+            .kind()
+            .unwrap_err();
+        assert_eq!(error.key, "coupling", "{error}");
+        let none = "[scene]\nname = \"x\"\ndimension = 2\nspacing = 0.1\ngravity = [0.0, -9.81]\n[time]\nstep = 0.1\nend = 1.0\n";
+        let error = parse(none, "n.toml", &[]).unwrap().kind().unwrap_err();
+        assert!(error.message.contains("nothing to simulate"), "{error}");
+    }
+
+    #[test]
+    fn errors_name_the_line_of_the_key_in_the_file() {
+        let text = "[scene]\nname = \"x\"\ndimension = 2\nspacing = 0.1\ngravity = [0.0, -9.81]\n\n[time]\nstep = 0.1\nend = 1.0\ncourant = 3.0\n";
+        let error = parse(text, "t.toml", &[]).expect_err("courant 3");
+        assert_eq!((error.key.as_str(), error.line), ("time.courant", Some(10)));
+        assert!(
+            error
+                .to_string()
+                .starts_with("t.toml:10: key `time.courant`"),
+            "{error}"
+        );
+        let unknown = text.replace("courant = 3.0", "step_size = 0.1");
+        let error = parse(&unknown, "t.toml", &[]).expect_err("unknown key");
+        assert_eq!(error.line, Some(10), "{error}");
+        assert!(error.message.contains("step_size"), "{error}");
+        // A value from --set has no line in the file; the error names the override.
+        let error = parse(text, "t.toml", &["time.courant=0.5", "time.step=-1"]).expect_err("step");
+        assert_eq!(
+            (error.key.as_str(), error.line),
+            ("time.step", None),
+            "{error}"
+        );
+        let error = parse(text, "t.toml", &["time.step.x=1"]).expect_err("bad --set");
+        assert!(error.message.starts_with("bad --set"), "{error}");
     }
 }

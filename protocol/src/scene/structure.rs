@@ -36,13 +36,14 @@
 //! gravity) and `[time]` (step, end).
 
 use super::{Check, SceneError, SceneInfo};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Relative tolerance for "is an integer multiple" checks (lattice fits, probe positions).
 const FIT_TOLERANCE: f64 = 1e-9;
 
 /// The `[structure]` section.
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Structure {
     /// Material of every beam.
@@ -53,6 +54,7 @@ pub struct Structure {
     /// Numerical damping parameter α ∈ [−1/3, 0] (paper eqs. 33–34: β = (1−α)²/4,
     /// γ = ½ − α). 0 = no numerical damping. Default 0.
     #[serde(default)]
+    #[schemars(range(min = -0.3333333333333333, max = 0.0))]
     pub alpha: f64,
     /// Mass matrix. Default [`MassMatrix::Consistent`].
     #[serde(default)]
@@ -78,6 +80,7 @@ pub struct Structure {
     pub shear_rigid: bool,
     /// Shear correction factor κ. Default 5/6 (rectangular section).
     #[serde(default = "default_shear_coefficient")]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub shear_coefficient: f64,
     /// Map particle moments with the projection (1 − t⊗t) of paper eq. (39) as printed.
     /// Default false: the moment is Σ N r × f, the exact adjoint of the velocity mapping
@@ -95,19 +98,22 @@ pub struct Structure {
 }
 
 /// `[structure.material]`: a linear elastic isotropic material.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Material {
     /// Mass density ρ_s (kg/m³).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub density: f64,
     /// Young's modulus E (Pa).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub young: f64,
     /// Poisson's ratio ν, in (−1, 0.5).
+    #[schemars(extend("exclusiveMinimum" = -1, "exclusiveMaximum" = 0.5))]
     pub poisson: f64,
 }
 
 /// Time integrator of the structure.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Integrator {
     /// Newmark with the HHT-derived β, γ, forces evaluated at t^{n+1} (the paper).
@@ -118,7 +124,7 @@ pub enum Integrator {
 }
 
 /// Mass matrix of the beam element.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum MassMatrix {
     /// Consistent mass of the linear shape functions.
@@ -129,14 +135,16 @@ pub enum MassMatrix {
 }
 
 /// `[structure.newton]`.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Newton {
     /// Converged when ‖residual‖ ≤ tolerance × (‖F‖ + ‖K δ‖ + ‖M a‖). Default 1e-10.
     #[serde(default = "default_newton_tolerance")]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub tolerance: f64,
     /// Iterations before the step fails with an error. Default 10.
     #[serde(default = "default_newton_iterations")]
+    #[schemars(range(min = 1, max = 1000))]
     pub max_iterations: u32,
 }
 
@@ -150,7 +158,7 @@ impl Default for Newton {
 }
 
 /// Boundary condition at a beam end.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Support {
     /// Translations and rotations fixed.
@@ -164,7 +172,7 @@ pub enum Support {
 
 /// Which face of a beam no fluid touches (its outermost particle layer gets
 /// [`crate::FLAG_FREE_SIDE`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum FreeSide {
     /// Fluid may touch every face.
@@ -177,7 +185,7 @@ pub enum FreeSide {
 }
 
 /// `[[structure.beams]]`: a straight beam of equal linear Timoshenko elements.
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Beam {
     /// Start point of the neutral axis (m), one component per dimension.
@@ -185,12 +193,15 @@ pub struct Beam {
     /// End point of the neutral axis (m).
     pub end: Vec<f64>,
     /// Number of elements, ≥ 1.
+    #[schemars(range(min = 1, max = 1000000))]
     pub elements: u64,
     /// Section height h (m): the thickness, in the plane in 2D. Length and height must be
     /// whole multiples of `scene.spacing` (the fictitious particles fill the section).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub height: f64,
     /// Section width b (m), out of plane. 2D: 1 m (per unit depth), the default; 3D: required.
     #[serde(default)]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub width: Option<f64>,
     /// 3D only: direction of the section height (projected normal to the axis). Default
     /// global y, or global x for a beam along y.
@@ -220,10 +231,11 @@ pub struct Beam {
 }
 
 /// `[[structure.beams.nodal_loads]]`: a force and/or moment at one node.
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NodalLoad {
     /// Position along the beam as a fraction 0..1 of its length; must hit a node.
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub position: f64,
     /// Force (N; N per unit depth in 2D), one component per dimension. Default zero.
     #[serde(default)]
@@ -234,21 +246,23 @@ pub struct NodalLoad {
 }
 
 /// `[[structure.probes]]`: one nodal quantity written to `probes.csv` every step.
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Probe {
     /// Column name, e.g. `midspan_deflection`.
     pub name: String,
     /// Index of the beam in `structure.beams`.
+    #[schemars(range(min = 0))]
     pub beam: usize,
     /// Position along the beam as a fraction 0..1 of its length; must hit a node.
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub position: f64,
     /// Which nodal value.
     pub component: ProbeComponent,
 }
 
 /// A nodal displacement (m) or rotation (rad) component, global axes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ProbeComponent {
     DisplacementX,
