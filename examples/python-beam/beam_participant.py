@@ -15,8 +15,9 @@ D = E h³ / (12 (1 − ν²)) per unit width. The fictitious particles are the o
 `structure-solver` declares (same lattice, order, volumes and flags), so the fluid sees the
 same body.
 
-Inputs: --scene / FSI_SCENE, --run-id / FSI_RUN_ID, --out / FSI_OUT, --set KEY=VALUE and
-FSI_SET (one override per line, as the run script passes them). Outputs in the output
+Inputs: --scene / FSI_SCENE (the resolved scene that scripts/run writes into the output
+directory: overrides applied, every default filled in), --run-id / FSI_RUN_ID, --out /
+FSI_OUT. Outputs in the output
 directory: probes.csv (`time,<probe names>`, one row per accepted step) and
 structure-summary.json (static answers, as structure-solver writes them).
 """
@@ -426,40 +427,10 @@ class Endpoint:
 # --------------------------------------------------------------------------------------------
 # Scene
 
-def apply_override(table, item):
-    """`key=value` with a dotted key (array indices as numbers); value a TOML literal or text."""
-    if "=" not in item:
-        raise ValueError(f"override `{item}` is not KEY=VALUE")
-    key, text = item.split("=", 1)
-    key, text = key.strip(), text.strip()
-    try:
-        value = tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = text
-    parts = key.split(".")
-    node = table
-    for i, part in enumerate(parts):
-        last = i == len(parts) - 1
-        if isinstance(node, list):
-            index = int(part)
-            if last:
-                node[index] = value
-            else:
-                node = node[index]
-        else:
-            if last:
-                node[part] = value
-            else:
-                node = node.setdefault(part, {})
-
-
-def load_scene(path, overrides):
+def load_scene(path):
+    """The scene; scripts/run passes the resolved one, so nothing needs to be overridden."""
     with open(path, "rb") as f:
-        scene = tomllib.load(f)
-    for item in overrides:
-        if item.strip():
-            apply_override(scene, item)
-    return scene
+        return tomllib.load(f)
 
 
 # --------------------------------------------------------------------------------------------
@@ -815,8 +786,6 @@ def parse_args(argv):
     p.add_argument("--scene", default=os.environ.get("FSI_SCENE"), help="scene file (FSI_SCENE)")
     p.add_argument("--run-id", default=os.environ.get("FSI_RUN_ID"), help="run id (FSI_RUN_ID)")
     p.add_argument("--out", default=os.environ.get("FSI_OUT"), help="output directory (FSI_OUT)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="scene override (after those of FSI_SET)")
     p.add_argument("--elements", type=int, help="number of Hermite elements (default: the scene's)")
     p.add_argument("--static", action="store_true",
                    help="print the static answer (applied + analytic load) as JSON and exit")
@@ -831,12 +800,10 @@ def main(argv=None):
     if not args.scene:
         log("error: no scene (give --scene FILE or set FSI_SCENE)")
         return 2
-    overrides = [line for line in os.environ.get("FSI_SET", "").splitlines() if line.strip()]
-    overrides += args.overrides
     setup_error = None
     beam = None
     try:
-        scene = load_scene(args.scene, overrides)
+        scene = load_scene(args.scene)
         beam = EulerBernoulliBeam(scene, args.elements)
     except (OSError, KeyError, ValueError, TypeError, tomllib.TOMLDecodeError) as e:
         setup_error = f"structure model: {type(e).__name__}: {e}"

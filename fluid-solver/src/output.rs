@@ -78,7 +78,8 @@ impl OutputWriter {
         std::fs::write(&path, text).map_err(io(&path))
     }
 
-    /// Writes `fluid-timing.json`: stage totals, means per step and per-step records.
+    /// Writes `fluid-timing.json`: the stages that ran (the scene's effects), phase totals,
+    /// means per step and per-step records.
     pub fn write_timing<const D: usize>(&self, solver: &FluidSolver<D>) -> Result<(), FluidError> {
         let timing = &solver.timing;
         let later: Vec<f64> = timing
@@ -93,6 +94,7 @@ impl OutputWriter {
                 "wall": solver.particles.wall_count,
                 "fictitious": solver.particles.fictitious_count(),
             },
+            "stages": solver.stages.names(),
             "steps": timing.steps.len(),
             "totals_seconds": timing.totals,
             "mean_per_step_seconds": timing.mean(1),

@@ -89,18 +89,31 @@ enum Structure {
 fn start(tag: &str, structure: &Structure, sets: &[String]) -> (String, PathBuf, Vec<Process>) {
     let run_id = unique_run_id(tag);
     let out = output_dir(&run_id);
-    let mut args = vec![
+    // As scripts/run does: the scene is resolved once, and every process reads the result.
+    let resolved = out.join("scene.toml");
+    let mut check = std::process::Command::new(bin("fsi-scene"));
+    check
+        .arg("check")
+        .arg(scene())
+        .arg("--write")
+        .arg(&resolved);
+    for s in sets {
+        check.arg("--set").arg(s);
+    }
+    let checked = check.output().expect("fsi-scene runs");
+    assert!(
+        checked.status.success(),
+        "{}",
+        String::from_utf8_lossy(&checked.stderr)
+    );
+    let args = vec![
         "--scene".to_string(),
-        scene().display().to_string(),
+        resolved.display().to_string(),
         "--run-id".into(),
         run_id.clone(),
         "--out".into(),
         out.display().to_string(),
     ];
-    for s in sets {
-        args.push("--set".into());
-        args.push(s.clone());
-    }
     let structure = match structure {
         Structure::Rust => spawn("structure", &bin("structure-solver"), &args, &out),
         Structure::Python(python) => {

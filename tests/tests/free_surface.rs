@@ -84,15 +84,19 @@ fn dam_break(across: u32) -> (Surge, Vec<HashMap<String, String>>) {
     let spacing = a / f64::from(across);
     // Δt ≤ 8e-3 d/√(ga) (2e-4 s at 40 across); the run adapts it to the front's speed.
     let step = 2.0e-4 * 40.0 / f64::from(across);
-    let rows = standalone(
-        &format!("dam-break-{across}"),
-        "dam-break.toml",
-        &[
-            &format!("scene.spacing={spacing}"),
-            &format!("time.step={step}"),
-            "time.end=0.235",
-        ],
-    );
+    let sets = [
+        format!("scene.spacing={spacing}"),
+        format!("time.step={step}"),
+        "time.end=0.235".to_string(),
+    ];
+    surge(&format!("dam-break-{across}"), "dam-break.toml", &sets)
+}
+
+/// Runs a dam-break scene (column a = 2.25 in) and puts its front in M&M's variables.
+fn surge(tag: &str, scene: &str, sets: &[String]) -> (Surge, Vec<HashMap<String, String>>) {
+    let a = 0.05715;
+    let sets: Vec<&str> = sets.iter().map(String::as_str).collect();
+    let rows = standalone(tag, scene, &sets);
     let scale = (GRAVITY / a).sqrt();
     let time: Vec<f64> = column(&rows, "time").iter().map(|t| t * scale).collect();
     let front: Vec<f64> = column(&rows, "surge_front").iter().map(|x| x / a).collect();
@@ -105,6 +109,40 @@ fn dam_break(across: u32) -> (Surge, Vec<HashMap<String, String>>) {
         time[k - 1] + (1.44 - front[k - 1]) / (front[k] - front[k - 1]) * (time[k] - time[k - 1]);
     let shift = 0.80 - crossing;
     (Surge { time, front, shift }, rows)
+}
+
+/// The largest relative front error against Martin & Moyce for 0.5 ≤ T ≤ `until`, after
+/// their clock alignment (printed point by point).
+fn front_error(label: &str, surge: &Surge, until: f64) -> f64 {
+    let mut worst: f64 = 0.0;
+    for &(t, z) in MARTIN_MOYCE.iter().filter(|p| (0.5..=until).contains(&p.0)) {
+        let simulated = interpolate(&surge.time, &surge.front, t - surge.shift);
+        let error = (simulated - z) / z;
+        println!(
+            "{label}: T = {t:.2}: Z = {simulated:.3} against {z:.2} ({:+.1} %)",
+            100.0 * error
+        );
+        assert!(simulated.is_finite(), "{label}: no front at T = {t}");
+        worst = worst.max(error.abs());
+    }
+    println!(
+        "{label}: clock shift {:.3}, worst front error {:.1} %",
+        surge.shift,
+        100.0 * worst
+    );
+    worst
+}
+
+/// The largest rise of kinetic + potential energy over its initial value up to T = `until`
+/// (a fraction of the initial value).
+fn energy_rise(surge: &Surge, rows: &[HashMap<String, String>], until: f64) -> f64 {
+    let kinetic = column(rows, "kinetic_energy");
+    let potential = column(rows, "potential_energy");
+    let initial = kinetic[0] + potential[0];
+    (0..surge.time.len())
+        .filter(|&i| surge.time[i] <= until - surge.shift)
+        .map(|i| (kinetic[i] + potential[i] - initial) / initial)
+        .fold(f64::NEG_INFINITY, f64::max)
 }
 
 /// The front of one run within 10 % of Martin & Moyce for 0.5 ≤ T ≤ 3 after their clock
@@ -121,25 +159,7 @@ fn check_dam_break(
     volume: f64,
     energy: f64,
 ) {
-    let mut worst: f64 = 0.0;
-    for &(t, z) in MARTIN_MOYCE.iter().filter(|p| (0.5..=3.0).contains(&p.0)) {
-        let simulated = interpolate(&surge.time, &surge.front, t - surge.shift);
-        let error = (simulated - z) / z;
-        println!(
-            "{across} across: T = {t:.2}: Z = {simulated:.3} against {z:.2} ({:+.1} %)",
-            100.0 * error
-        );
-        assert!(
-            simulated.is_finite(),
-            "{across} across: no front at T = {t}"
-        );
-        worst = worst.max(error.abs());
-    }
-    println!(
-        "{across} across: clock shift {:.3}, worst front error {:.1} %",
-        surge.shift,
-        100.0 * worst
-    );
+    let worst = front_error(&format!("{across} across"), surge, 3.0);
     assert!(
         worst < 0.10,
         "{across} across: front off Martin & Moyce by {:.1} %",
@@ -156,15 +176,7 @@ fn check_dam_break(
         .collect();
     let change = column(rows, "volume_error");
     let drift = within.iter().fold(0.0f64, |m, &i| m.max(change[i].abs()));
-    let kinetic = column(rows, "kinetic_energy");
-    let potential = column(rows, "potential_energy");
-    let initial = kinetic[0] + potential[0];
-    let early = 1.5 - surge.shift;
-    let rise = within
-        .iter()
-        .filter(|&&i| surge.time[i] <= early)
-        .map(|&i| (kinetic[i] + potential[i] - initial) / initial)
-        .fold(f64::NEG_INFINITY, f64::max);
+    let rise = energy_rise(surge, rows, 1.5);
     println!(
         "{across} across: volume drift {:.2} % (to T = 3), largest energy rise {:+.2} % (to T = 1.5)",
         100.0 * drift,
@@ -216,6 +228,74 @@ fn dam_break_converges_between_40_and_80_across() {
             "T = {t}: 40 across Z = {a:.3}, 80 across Z = {b:.3}"
         );
     }
+}
+
+/// The 3D dam break (scenes/dam-break-3d.toml: the square column in a channel one column
+/// wide, walls on every side) at CI size, 8 particles across (512 fluid, 9 324 wall
+/// particles; about 30 s): the front within 10 % of Martin & Moyce for 0.5 ≤ T ≤ 2.1 (worst
+/// 6.4 % measured) and the energy within 6 % of its initial value to T = 2.1 (+4.3 %
+/// measured; 8 across is coarse: the energy rise falls with the spacing in 2D, §2 of
+/// docs/free-surface-stability.md). Later the tip of the surge is less than a particle
+/// thick at this spacing and the front jumps (11 % at T = 2.24); the scene's own 12 across
+/// keeps within 10 % to T = 3 (by hand: `dam_break_in_3d_at_12_across`).
+#[test]
+fn dam_break_in_3d_follows_martin_and_moyce() {
+    let (surge, rows) = surge(
+        "dam-break-3d-8",
+        "dam-break-3d.toml",
+        &dam_break_3d_sets(8, 0.16),
+    );
+    let worst = front_error("3D, 8 across", &surge, 2.1);
+    assert!(
+        worst < 0.10,
+        "3D front off Martin & Moyce by {:.1} %",
+        100.0 * worst
+    );
+    assert!(
+        (0.0..0.3).contains(&surge.shift),
+        "clock shift {}",
+        surge.shift
+    );
+    let rise = energy_rise(&surge, &rows, 2.1);
+    println!(
+        "3D, 8 across: largest energy rise {:+.2} % (to T = 2.1)",
+        100.0 * rise
+    );
+    assert!(rise < 0.06, "3D energy rose by {:.2} %", 100.0 * rise);
+}
+
+/// The 3D scene as committed, 12 across, to T = 3.08 (about 8 min on one thread).
+#[test]
+#[ignore = "full 3D scene, ~8 min"]
+fn dam_break_in_3d_at_12_across() {
+    let (surge, _) = surge("dam-break-3d-12", "dam-break-3d.toml", &[]);
+    let worst = front_error("3D, 12 across", &surge, 3.0);
+    assert!(
+        worst < 0.10,
+        "3D front off Martin & Moyce by {:.1} %",
+        100.0 * worst
+    );
+}
+
+/// Overrides of scenes/dam-break-3d.toml for `across` particles across the column: the
+/// spacing and the walls three particle layers thick (the scene's are in metres), to `end`.
+fn dam_break_3d_sets(across: u32, end: f64) -> Vec<String> {
+    let a = 0.05715;
+    let d = a / f64::from(across);
+    let w = 3.0 * d;
+    let (far, side) = (7.0 * a, a);
+    vec![
+        format!("scene.spacing={d}"),
+        format!("time.end={end}"),
+        format!("fluid.walls.0.min=[{0}, {0}, {0}]", -w),
+        format!("fluid.walls.0.max=[{}, {}, 0.0]", far + w, side + w),
+        format!("fluid.walls.1.min=[{0}, {0}, 0.0]", -w),
+        format!("fluid.walls.1.max=[0.0, {}, {}]", side + w, 2.0 * a),
+        format!("fluid.walls.2.min=[{far}, {}, 0.0]", -w),
+        format!("fluid.walls.2.max=[{}, {}, {}]", far + w, side + w, 2.0 * a),
+        format!("fluid.walls.3.min=[0.0, {}, 0.0]", -w),
+        format!("fluid.walls.4.max=[{far}, {}, {}]", side + w, 2.0 * a),
+    ]
 }
 
 /// Sloshing, d = 20 mm (50 × 25 particles): the first standing wave of a tank L = 1 m long,
