@@ -10,8 +10,11 @@
 //!    δ += Δδ, v += γ/(βΔt) Δδ, a += Δδ/(βΔt²).
 //!
 //! Newmark: F = F^{n+1}, Q = K δ, c = 1. HHT-α: F = (1+α) F^{n+1} − α Fⁿ + α K δⁿ,
-//! Q = (1+α) K δ, c = 1 + α. The element is linear, so one iteration reaches the
-//! tolerance; the loop still checks it. The effective matrix is factorised once per Δt.
+//! Q = (1+α) K δ, c = 1 + α. The linear element reaches the tolerance in one iteration;
+//! the loop still checks it, and its effective matrix is factorised once per Δt. With
+//! `structure.geometry = "corotational"` Q is the nonlinear internal force f(δ) (K δ →
+//! f(δ), α K δⁿ → α f(δⁿ)) and every iteration factorises c K_T(δ) + M/(βΔt²) with the
+//! consistent tangent K_T: full Newton on the nonlinear residual.
 
 use crate::error::StructureError;
 use crate::linear::{Cholesky, FactorError};
@@ -107,6 +110,8 @@ pub struct TimeStepper {
     residual: Vec<f64>,
     internal: Vec<f64>,
     inertial: Vec<f64>,
+    /// Co-rotational: the tangent stiffness at the current iterate (pattern values).
+    tangent: Vec<f64>,
     predictor: PredictorCache,
 }
 
@@ -157,6 +162,7 @@ impl TimeStepper {
             residual: vec![0.0; dofs],
             internal: vec![0.0; dofs],
             inertial: vec![0.0; dofs],
+            tangent: Vec::new(),
             predictor: PredictorCache::default(),
         }
     }
@@ -178,7 +184,7 @@ impl TimeStepper {
             "every beam needs positive density, area and length",
         ))?;
         let mut acceleration = vec![0.0; model.dofs()];
-        model.stiffness_times(&displacement, &mut acceleration);
+        model.internal_force(&displacement, &mut acceleration, None);
         for (a, f) in acceleration.iter_mut().zip(load) {
             *a = f - *a;
         }
@@ -204,6 +210,9 @@ impl TimeStepper {
         model: &BeamModel<D>,
         load: &[f64],
     ) -> Result<Vec<f64>, StructureError> {
+        if model.is_nonlinear() {
+            return self.nonlinear_static_solution(model, load);
+        }
         if self.static_factor.is_none() {
             let mut factor =
                 Cholesky::analyse(&model.pattern).map_err(singular("the stiffness matrix", ""))?;
@@ -228,6 +237,79 @@ impl TimeStepper {
                 step: 0,
                 iteration: 0,
             });
+        }
+        Ok(displacement)
+    }
+
+    /// Static equilibrium f(δ) = F of the co-rotational model: the load in increments, each
+    /// solved by Newton on the full residual with the consistent tangent; an increment whose
+    /// Newton loop does not converge within max(`newton.max_iterations`, 25) iterations is
+    /// halved (down to 1/4096 of the load).
+    fn nonlinear_static_solution<const D: usize>(
+        &mut self,
+        model: &BeamModel<D>,
+        load: &[f64],
+    ) -> Result<Vec<f64>, StructureError> {
+        let n = model.dofs();
+        let mut load = load.to_vec();
+        model.zero_constrained(&mut load);
+        let load_norm = super::model::norm(&load);
+        let mut displacement = vec![0.0; n];
+        if load_norm == 0.0 {
+            return Ok(displacement);
+        }
+        let tolerance = self.parameters.tolerance.max(1e-12);
+        let iterations = self.parameters.max_iterations.max(25);
+        let mut factor =
+            Cholesky::analyse(&model.pattern).map_err(singular("the tangent stiffness", ""))?;
+        let (mut reached, mut increment) = (0.0_f64, 1.0_f64);
+        let (mut force, mut residual) = (vec![0.0; n], vec![0.0; n]);
+        let mut last_residual = f64::NAN;
+        while reached < 1.0 {
+            let target = (reached + increment).min(1.0);
+            let saved = displacement.clone();
+            let mut converged = false;
+            let mut stall = RoundOff::default();
+            for _ in 0..=iterations {
+                model.internal_force(&displacement, &mut force, Some(&mut self.tangent));
+                for ((r, f), q) in residual.iter_mut().zip(&load).zip(&force) {
+                    *r = target * f - q;
+                }
+                model.zero_constrained(&mut residual);
+                let size = super::model::norm(&residual);
+                last_residual = size / (target * load_norm);
+                if !size.is_finite() {
+                    break;
+                }
+                let scale = target * load_norm + super::model::norm(&force);
+                if size <= tolerance * scale || stall.reached(size, scale) {
+                    converged = true;
+                    break;
+                }
+                model.combination_with(&self.tangent, 1.0, 0.0, &mut self.values);
+                if factor.factorise(&model.pattern, &self.values).is_err() {
+                    break;
+                }
+                factor.solve_in_place(&mut residual);
+                for (d, r) in displacement.iter_mut().zip(&residual) {
+                    *d += r;
+                }
+            }
+            if converged {
+                reached = target;
+                increment = (increment * 2.0).min(1.0);
+            } else {
+                displacement = saved;
+                increment /= 2.0;
+                if increment < 1.0 / 4096.0 {
+                    return Err(StructureError::NewtonNotConverged {
+                        step: 0,
+                        iterations,
+                        residual: last_residual,
+                        tolerance,
+                    });
+                }
+            }
         }
         Ok(displacement)
     }
@@ -277,16 +359,12 @@ impl TimeStepper {
         model.zero_constrained(&mut out.acceleration);
 
         // K δ⁰ and M a⁰ of the predictor (δ⁰ = δⁿ), from the cache when the start is the same.
-        if self.predictor.matches(start, dt) {
+        // (Co-rotational: the tangent at δ⁰ is needed too, so the predictor is evaluated.)
+        if !model.is_nonlinear() && self.predictor.matches(start, dt) {
             self.internal.copy_from_slice(&self.predictor.internal);
             self.inertial.copy_from_slice(&self.predictor.inertial);
         } else {
-            model.stiffness_and_mass_times(
-                &out.displacement,
-                &mut self.internal,
-                &out.acceleration,
-                &mut self.inertial,
-            );
+            self.evaluate(model, &out.displacement, &out.acceleration);
             let cache = &mut self.predictor;
             for (target, source) in [
                 (&mut cache.displacement, &start.displacement),
@@ -322,14 +400,10 @@ impl TimeStepper {
 
         let velocity_factor = gamma / (beta * dt);
         let acceleration_factor = 1.0 / (beta * dt * dt);
+        let mut stall = RoundOff::default();
         for iteration in 0..=p.max_iterations {
             if iteration > 0 {
-                model.stiffness_and_mass_times(
-                    &out.displacement,
-                    &mut self.internal,
-                    &out.acceleration,
-                    &mut self.inertial,
-                );
+                self.evaluate(model, &out.displacement, &out.acceleration);
             }
             for (((r, e), q), m) in self
                 .residual
@@ -351,7 +425,10 @@ impl TimeStepper {
                     iteration,
                 });
             }
-            if residual <= p.tolerance * scale {
+            // The co-rotational force carries round-off of the axial stiffness times the
+            // lengths; a loop stalled at that level has converged.
+            let stalled = model.is_nonlinear() && stall.reached(residual, scale);
+            if residual <= p.tolerance * scale || stalled {
                 out.step = step;
                 out.time = time;
                 out.load.copy_from_slice(load);
@@ -368,6 +445,10 @@ impl TimeStepper {
                     residual: residual / scale,
                     tolerance: p.tolerance,
                 });
+            }
+            if model.is_nonlinear() {
+                // The tangent of the current iterate (evaluated with its internal force).
+                self.factorise_tangent(model, dt)?;
             }
             self.effective
                 .as_mut()
@@ -386,6 +467,50 @@ impl TimeStepper {
             }
         }
         unreachable!("the loop returns at iteration == max_iterations")
+    }
+
+    /// The internal force (and, co-rotational, the tangent) at `displacement` and M a.
+    fn evaluate<const D: usize>(
+        &mut self,
+        model: &BeamModel<D>,
+        displacement: &[f64],
+        acceleration: &[f64],
+    ) {
+        if model.is_nonlinear() {
+            model.internal_force(displacement, &mut self.internal, Some(&mut self.tangent));
+            model.mass_times(acceleration, &mut self.inertial);
+        } else {
+            model.stiffness_and_mass_times(
+                displacement,
+                &mut self.internal,
+                acceleration,
+                &mut self.inertial,
+            );
+        }
+    }
+
+    /// Factorises c K_T + M/(βΔt²) with the tangent of the last evaluation.
+    fn factorise_tangent<const D: usize>(
+        &mut self,
+        model: &BeamModel<D>,
+        dt: f64,
+    ) -> Result<(), StructureError> {
+        let p = self.parameters;
+        model.combination_with(
+            &self.tangent,
+            p.stiffness_factor(),
+            1.0 / (p.beta * dt * dt),
+            &mut self.values,
+        );
+        self.effective_step = f64::NAN;
+        self.effective
+            .as_mut()
+            .expect("analysed by ensure_effective")
+            .factorise(&model.pattern, &self.values)
+            .map_err(singular(
+                "the effective tangent stiffness K_T + M/(βΔt²)",
+                "the beam buckled or a time step is too large for the deformation",
+            ))
     }
 
     /// Factorises c K + M/(βΔt²) unless it is already factorised for this `dt`.
@@ -437,4 +562,25 @@ fn check_finite(state: &State, step: u64, iteration: u32) -> Result<(), Structur
         }
     }
     Ok(())
+}
+
+/// Newton on the co-rotational residual ends at a round-off floor (the axial stiffness
+/// times the rounding of the element lengths) that can lie above a tight tolerance. The
+/// loop has reached it when, after three iterations, the residual no longer halves and is
+/// below 1e-6 of the force scale (a loop that diverges or converges slowly is not stalled).
+#[derive(Debug, Default)]
+struct RoundOff {
+    iterations: u32,
+    best: f64,
+}
+
+impl RoundOff {
+    fn reached(&mut self, residual: f64, scale: f64) -> bool {
+        self.iterations += 1;
+        let stalled = self.iterations > 3 && residual > 0.5 * self.best && residual <= 1e-6 * scale;
+        if self.iterations == 1 || residual < self.best {
+            self.best = residual;
+        }
+        stalled
+    }
 }

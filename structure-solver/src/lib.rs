@@ -4,7 +4,8 @@
 //!
 //! * [`element`]: the 2-node element (one-point shear integration, MacNeal correction,
 //!   plate option, consistent or lumped mass);
-//! * [`model`]: nodes, supports, assembled K and M, scene loads;
+//! * [`model`]: nodes, supports, assembled K and M, scene loads, the internal force and
+//!   tangent of the co-rotational option (`corotational.rs`, 2D large rotations);
 //! * [`dynamics`]: the time stepper and the static solution;
 //! * [`particles`]: the fictitious particles and the beam ↔ particle mappings;
 //! * [`participant`]: [`StructureSolver`], the [`protocol::StructureHandler`] and the
@@ -12,6 +13,7 @@
 //!
 //! Units are SI; in 2D forces, masses and volumes are per unit depth (1 m).
 
+mod corotational;
 pub mod dimension;
 pub mod dynamics;
 pub mod element;

@@ -1,12 +1,13 @@
 //! The assembled beam model: nodes, elements, supports, matrices and scene loads.
 
+use crate::corotational;
 use crate::dimension::{Dimension, add_node_values, embed, embed_rotation, node_dofs};
 use crate::element::{Element, ElementOptions, Material, SectionProperties, element_dof_map};
 use crate::error::StructureError;
 use crate::linear::Pattern;
 use nalgebra::{Matrix3, Vector3};
 use protocol::scene::SceneInfo;
-use protocol::scene::structure::{FreeSide, MassMatrix, Structure, Support};
+use protocol::scene::structure::{BeamGeometry, FreeSide, MassMatrix, Structure, Support};
 
 /// One straight beam of the model.
 #[derive(Debug, Clone, PartialEq)]
@@ -66,6 +67,10 @@ pub struct BeamModel<const D: usize> {
     pub(crate) diagonal: Vec<usize>,
     /// Loads applied in every step: self weight, distributed and nodal loads (N, N·m).
     pub applied_load: Vec<f64>,
+    /// Linear or co-rotational (large rotations, 2D) kinematics.
+    pub geometry: BeamGeometry,
+    /// Co-rotational: each element's natural stiffness K̄ (extension, end rotations).
+    pub(crate) natural: Vec<Matrix3<f64>>,
     /// The scene's analytic loads (only for the static reference answer) (N, N·m).
     pub analytic_load: Vec<f64>,
 }
@@ -224,7 +229,29 @@ impl<const D: usize> BeamModel<D> {
             diagonal,
             applied_load: vec![0.0; dofs],
             analytic_load: vec![0.0; dofs],
+            geometry: structure.geometry,
+            natural: Vec::new(),
         };
+        if structure.geometry == BeamGeometry::Corotational {
+            if D != 2 {
+                return Err(StructureError::Input {
+                    key: "structure.geometry".into(),
+                    message: "\"corotational\" is implemented in 2D only".into(),
+                });
+            }
+            model.natural = model
+                .elements
+                .iter()
+                .map(|e| {
+                    corotational::natural_stiffness(
+                        e,
+                        &model.beams[e.beam].section,
+                        &material,
+                        options,
+                    )
+                })
+                .collect();
+        }
         model.probes = structure
             .probes
             .iter()
@@ -334,6 +361,60 @@ impl<const D: usize> BeamModel<D> {
             .multiply_pair(&self.stiffness, x, kx, &self.mass, y, my);
     }
 
+    /// Whether the internal force is nonlinear in the displacements (co-rotational).
+    pub fn is_nonlinear(&self) -> bool {
+        self.geometry == BeamGeometry::Corotational
+    }
+
+    /// The internal force f(δ) (= K δ for linear kinematics) and, with `tangent`, its
+    /// derivative ∂f/∂δ as values on the pattern; returns the strain energy (J).
+    pub fn internal_force(
+        &self,
+        displacement: &[f64],
+        force: &mut [f64],
+        tangent: Option<&mut Vec<f64>>,
+    ) -> f64 {
+        if !self.is_nonlinear() {
+            self.stiffness_times(displacement, force);
+            if let Some(t) = tangent {
+                t.clear();
+                t.extend_from_slice(&self.stiffness);
+            }
+            return 0.5 * dot(displacement, force);
+        }
+        let per_node = node_dofs(D);
+        force.fill(0.0);
+        let mut tangent = tangent;
+        if let Some(t) = tangent.as_deref_mut() {
+            t.clear();
+            t.resize(self.stiffness.len(), 0.0);
+        }
+        let mut energy = 0.0;
+        for (element, natural) in self.elements.iter().zip(&self.natural) {
+            let [a, b] = element.nodes;
+            let dof = |k: usize| [a, b][k / per_node] * per_node + k % per_node;
+            let p = corotational::Vector6::from_fn(|k, _| displacement[dof(k)]);
+            let (f, k, e) =
+                corotational::force_and_tangent(&self.nodes[a], &self.nodes[b], &p, natural);
+            energy += e;
+            for i in 0..6 {
+                force[dof(i)] += f[i];
+            }
+            if let Some(t) = tangent.as_deref_mut() {
+                for i in 0..6 {
+                    for j in 0..6 {
+                        let position = self
+                            .pattern
+                            .position(dof(i), dof(j))
+                            .expect("assembled pair");
+                        t[position] += k[(i, j)];
+                    }
+                }
+            }
+        }
+        energy
+    }
+
     /// Values of c_k K + c_m M with the constrained rows and columns replaced by identity.
     pub(crate) fn combination(
         &self,
@@ -341,9 +422,20 @@ impl<const D: usize> BeamModel<D> {
         mass_factor: f64,
         values: &mut Vec<f64>,
     ) {
+        self.combination_with(&self.stiffness, stiffness_factor, mass_factor, values);
+    }
+
+    /// As [`BeamModel::combination`] with the stiffness values `stiffness` (a tangent).
+    pub(crate) fn combination_with(
+        &self,
+        stiffness: &[f64],
+        stiffness_factor: f64,
+        mass_factor: f64,
+        values: &mut Vec<f64>,
+    ) {
         values.clear();
         values.extend(
-            self.stiffness
+            stiffness
                 .iter()
                 .zip(&self.mass)
                 .zip(&self.constrained_entry)
@@ -362,11 +454,10 @@ impl<const D: usize> BeamModel<D> {
         }
     }
 
-    /// Strain energy ½ δᵀ K δ (J; J per unit depth in 2D).
+    /// Strain energy (J; J per unit depth in 2D): ½ δᵀ K δ, or the co-rotational elements'.
     pub fn strain_energy(&self, displacement: &[f64]) -> f64 {
         let mut work = vec![0.0; displacement.len()];
-        self.stiffness_times(displacement, &mut work);
-        0.5 * dot(displacement, &work)
+        self.internal_force(displacement, &mut work, None)
     }
 
     /// Kinetic energy ½ vᵀ M v (J; J per unit depth in 2D).

@@ -6,7 +6,10 @@
 //! section then validates its ranges. Each process reads only the sections it needs.
 //!
 //! Adding a section means adding one module with a `serde` struct and a `validate`
-//! function, and one field in [`Scene`]. All quantities are SI (m, kg, s, N, Pa).
+//! function, and one field in [`Scene`]. A key's doc comment (unit, meaning) and its
+//! `#[schemars(range(..))]` or `extend("exclusiveMinimum" = ..)` bounds are its reference
+//! in SCENES.md (`fsi-scene keys > SCENES.md`); `validate` must enforce those bounds, which
+//! a test checks for every bounded key. All quantities are SI (m, kg, s, N, Pa).
 
 pub mod coupling;
 pub mod fluid;
@@ -329,6 +332,12 @@ impl Scene {
             self.check_fluid_time_step(check, fluid)?;
             if let Some(structure) = &self.structure {
                 self.check_beams_in_fluid(check, fluid, structure)?;
+                if structure.geometry == structure::BeamGeometry::Corotational {
+                    return Err(check.error(
+                        "structure.geometry",
+                        "\"corotational\" beams run structure-only for now: the fictitious-particle mapping (velocities, moments, volumes) is linear in the rotations; use \"linear\" in a coupled scene",
+                    ));
+                }
             }
         }
         Ok(())

@@ -78,6 +78,13 @@ pub struct Structure {
     /// then eq. (46). Default false.
     #[serde(default)]
     pub shear_rigid: bool,
+    /// Kinematics of the beams: `linear` (small displacements and rotations, the paper) or
+    /// `corotational` (2D, structure-only scenes: large displacements and rotations with
+    /// small strains; each element's linear Timoshenko stiffness acts in a frame that
+    /// follows its chord, with Newton on the full nonlinear residual and the consistent
+    /// tangent; static answers by load increments). Default `linear`.
+    #[serde(default)]
+    pub geometry: BeamGeometry,
     /// Shear correction factor κ. Default 5/6 (rectangular section).
     #[serde(default = "default_shear_coefficient")]
     #[schemars(extend("exclusiveMinimum" = 0))]
@@ -121,6 +128,18 @@ pub enum Integrator {
     Newmark,
     /// True HHT-α: internal and external forces evaluated at t_{n+1+α}.
     Hht,
+}
+
+/// Kinematics of the beam elements (`structure.geometry`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize, JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum BeamGeometry {
+    /// Small displacements and rotations: one linear solve per step.
+    #[default]
+    Linear,
+    /// Large displacements and rotations, small strains (co-rotational, Crisfield 1991):
+    /// 2D only.
+    Corotational,
 }
 
 /// Mass matrix of the beam element.
@@ -331,6 +350,12 @@ impl Structure {
             ));
         }
         check.within("structure.alpha", self.alpha, -1.0 / 3.0, 0.0)?;
+        if self.geometry == BeamGeometry::Corotational && dimension != 2 {
+            return Err(check.error(
+                "structure.geometry",
+                format!("\"corotational\" is implemented in 2D only (the scene is {dimension}D); use \"linear\""),
+            ));
+        }
         check.positive("structure.shear_coefficient", self.shear_coefficient)?;
         check.positive("structure.newton.tolerance", self.newton.tolerance)?;
         check.within_int(
