@@ -140,66 +140,86 @@ fn mean(values: impl Iterator<Item = f64>) -> f64 {
     if n == 0 { 0.0 } else { sum / n as f64 }
 }
 
-/// An ASCII VTU (unstructured grid of vertices) with pressure, velocity, kind, volume and
-/// the free-surface flag of the last accepted step (1 on free-surface fluid particles).
-pub fn vtu<const D: usize>(particles: &Particles<D>, free_surface: &[bool]) -> String {
+/// A binary VTU (VTK XML unstructured grid of vertices, format 1.0, little-endian, data
+/// appended raw with UInt64 block headers) with pressure, velocity, kind (0 fluid, 1 wall,
+/// 2 fictitious), volume and the free-surface flag of the last accepted step (1 on
+/// free-surface fluid particles). Values are written bit for bit (positions and vectors
+/// embedded in 3D); ParaView, VisIt, meshio and the `vtk` package read it.
+pub fn vtu<const D: usize>(particles: &Particles<D>, free_surface: &[bool]) -> Vec<u8> {
     let n = particles.len();
-    let mut s = String::with_capacity(n * 120);
-    let _ = write!(
-        s,
-        "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"0.1\" byte_order=\"LittleEndian\">\n\
-         <UnstructuredGrid>\n<Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{n}\">\n<Points>\n\
-         <DataArray type=\"Float64\" NumberOfComponents=\"3\" format=\"ascii\">\n"
-    );
-    let triple = |s: &mut String, v: [f64; D]| {
-        let z = if D == 3 { v[D - 1] } else { 0.0 };
-        let _ = writeln!(s, "{:.9e} {:.9e} {:.9e}", v[0], v[1], z);
+    let embed = |v: [f64; D]| [v[0], v[1], if D == 3 { v[D - 1] } else { 0.0 }];
+    let mut blocks: Vec<(&str, &str, usize, Vec<u8>)> = Vec::new();
+    let f64s = |values: &mut dyn Iterator<Item = f64>| -> Vec<u8> {
+        values.flat_map(f64::to_le_bytes).collect()
     };
-    for i in 0..n {
-        triple(&mut s, particles.x(i));
-    }
-    s.push_str("</DataArray>\n</Points>\n<Cells>\n<DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">\n");
-    for i in 0..n {
-        let _ = writeln!(s, "{i}");
-    }
-    s.push_str("</DataArray>\n<DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">\n");
-    for i in 0..n {
-        let _ = writeln!(s, "{}", i + 1);
-    }
-    s.push_str("</DataArray>\n<DataArray type=\"UInt8\" Name=\"types\" format=\"ascii\">\n");
-    for _ in 0..n {
-        s.push_str("1\n");
-    }
-    s.push_str("</DataArray>\n</Cells>\n<PointData Scalars=\"pressure\" Vectors=\"velocity\">\n");
-    s.push_str("<DataArray type=\"Float64\" Name=\"pressure\" format=\"ascii\">\n");
-    for &p in &particles.pressure {
-        let _ = writeln!(s, "{p:.9e}");
-    }
-    s.push_str("</DataArray>\n<DataArray type=\"Float64\" Name=\"velocity\" NumberOfComponents=\"3\" format=\"ascii\">\n");
-    for i in 0..n {
-        triple(&mut s, particles.u(i));
-    }
-    s.push_str("</DataArray>\n<DataArray type=\"Int32\" Name=\"kind\" format=\"ascii\">\n");
-    for k in &particles.kind {
-        let code = match k {
-            Kind::Fluid => 0,
+    let points = f64s(&mut (0..n).flat_map(|i| embed(particles.x(i))));
+    let connectivity: Vec<u8> = (0..n as i64).flat_map(i64::to_le_bytes).collect();
+    let offsets: Vec<u8> = (1..=n as i64).flat_map(i64::to_le_bytes).collect();
+    let types = vec![1u8; n]; // VTK_VERTEX
+    let pressure = f64s(&mut particles.pressure.iter().copied());
+    let velocity = f64s(&mut (0..n).flat_map(|i| embed(particles.u(i))));
+    let kind: Vec<u8> = particles
+        .kind
+        .iter()
+        .map(|k| match k {
+            Kind::Fluid => 0i32,
             Kind::Wall => 1,
             Kind::Fictitious => 2,
-        };
-        let _ = writeln!(s, "{code}");
+        })
+        .flat_map(i32::to_le_bytes)
+        .collect();
+    let volume = f64s(&mut particles.volume.iter().copied());
+    let flags: Vec<u8> = (0..n)
+        .map(|i| u8::from(free_surface.get(i).copied().unwrap_or(false)))
+        .collect();
+    blocks.push(("Float64", "NumberOfComponents=\"3\"", 0, points));
+    blocks.push(("Int64", "Name=\"connectivity\"", 1, connectivity));
+    blocks.push(("Int64", "Name=\"offsets\"", 1, offsets));
+    blocks.push(("UInt8", "Name=\"types\"", 1, types));
+    blocks.push(("Float64", "Name=\"pressure\"", 2, pressure));
+    blocks.push((
+        "Float64",
+        "Name=\"velocity\" NumberOfComponents=\"3\"",
+        2,
+        velocity,
+    ));
+    blocks.push(("Int32", "Name=\"kind\"", 2, kind));
+    blocks.push(("Float64", "Name=\"volume\"", 2, volume));
+    blocks.push(("UInt8", "Name=\"free_surface\"", 2, flags));
+    let mut xml = String::new();
+    let _ = write!(
+        xml,
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" \
+         byte_order=\"LittleEndian\" header_type=\"UInt64\">\n<UnstructuredGrid>\n\
+         <Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{n}\">\n"
+    );
+    let sections = [
+        ("<Points>\n", "</Points>\n"),
+        ("<Cells>\n", "</Cells>\n"),
+        (
+            "<PointData Scalars=\"pressure\" Vectors=\"velocity\">\n",
+            "</PointData>\n",
+        ),
+    ];
+    let mut offset = 0usize;
+    for (section, (open, close)) in sections.iter().enumerate() {
+        xml.push_str(open);
+        for (kind, attributes, _, data) in blocks.iter().filter(|b| b.2 == section) {
+            let _ = writeln!(
+                xml,
+                "<DataArray type=\"{kind}\" {attributes} format=\"appended\" offset=\"{offset}\"/>"
+            );
+            offset += 8 + data.len();
+        }
+        xml.push_str(close);
     }
-    s.push_str("</DataArray>\n<DataArray type=\"Float64\" Name=\"volume\" format=\"ascii\">\n");
-    for v in &particles.volume {
-        let _ = writeln!(s, "{v:.9e}");
+    xml.push_str("</Piece>\n</UnstructuredGrid>\n<AppendedData encoding=\"raw\">\n_");
+    let mut bytes = xml.into_bytes();
+    bytes.reserve(offset + 64);
+    for (_, _, _, data) in &blocks {
+        bytes.extend_from_slice(&(data.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(data);
     }
-    s.push_str("</DataArray>\n<DataArray type=\"UInt8\" Name=\"free_surface\" format=\"ascii\">\n");
-    for i in 0..n {
-        s.push_str(if free_surface.get(i).copied().unwrap_or(false) {
-            "1\n"
-        } else {
-            "0\n"
-        });
-    }
-    s.push_str("</DataArray>\n</PointData>\n</Piece>\n</UnstructuredGrid>\n</VTKFile>\n");
-    s
+    bytes.extend_from_slice(b"\n</AppendedData>\n</VTKFile>\n");
+    bytes
 }

@@ -42,11 +42,16 @@ impl CommonArgs {
 
 /// Logs to stderr through `tracing`; `RUST_LOG` overrides the default level `info`. Every
 /// line carries the process role so that the three interleaved logs can be told apart.
+/// Colours only on a terminal (and not with `NO_COLOR` set): the run script's `*.log`
+/// files and anything piped stay plain text.
 pub fn init_logging(role: &str) {
+    use std::io::IsTerminal;
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let colour = std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none();
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(colour)
         .with_writer(std::io::stderr)
         .with_target(false)
         .compact()

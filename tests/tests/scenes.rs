@@ -117,6 +117,12 @@ fn a_fluid_only_scene_runs_the_fluid_alone() {
     assert_eq!(probes.lines().count(), 1 + 21, "header, t = 0 and 20 steps");
     let resolved = std::fs::read_to_string(out.join("scene.toml")).unwrap();
     assert!(resolved.contains("end = 0.01"), "{resolved}");
+    // The log is plain text: no terminal colour codes in a file.
+    let log = std::fs::read_to_string(out.join("fluid.log")).unwrap();
+    assert!(
+        log.contains("standalone run complete") && !log.contains('\x1b'),
+        "{log}"
+    );
 }
 
 #[test]
