@@ -117,7 +117,7 @@ fn check<const D: usize>(scene: &str, sets: &[&str], steps: usize) {
         .map(|i| u64::from(solver.free_surface.get(i).copied().unwrap_or(false)))
         .collect();
     assert_eq!(as_u64(&read["free_surface"]), flags);
-    assert!(flags.iter().any(|&f| f == 1), "a free surface is flagged");
+    assert!(flags.contains(&1), "a free surface is flagged");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
