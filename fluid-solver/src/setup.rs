@@ -190,6 +190,9 @@ pub fn solver<const D: usize>(
 ) -> Result<FluidSolver<D>, FluidError> {
     let (settings, mut stages) = settings_and_stages(scene)?;
     let particles = particles::<D>(scene, geometry)?;
+    if let Some(geometry) = geometry {
+        crate::declaration::check(scene, geometry, &particles)?;
+    }
     if let Some(walls) = &stages.walls {
         stages.walls = Some(Walls::new(&particles, &settings.kernel, walls.attached));
     }
