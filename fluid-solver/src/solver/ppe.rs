@@ -17,6 +17,10 @@ use crate::stages::{BodyFrame, BodyRow, WallFrame};
 use crate::timing::Stage;
 use rayon::prelude::*;
 
+/// The velocity change, as a fraction of the lattice speed h/Δt, below which a pressure
+/// residual is round-off (see `solve_pressure`).
+const ROUNDOFF_SPEED: f64 = 1e-15;
+
 impl<const D: usize> FluidSolver<D> {
     /// The factor 1/d² of the algebraic rows (p = 0, wall extrapolation): it brings them
     /// to the magnitude of the Laplacian rows (≈ 2D/d² on the diagonal), which keeps the
@@ -223,11 +227,20 @@ impl<const D: usize> FluidSolver<D> {
     ) -> Result<(), FluidError> {
         let timer = self.timing.start();
         let increment_tolerance = self.settings.pressure_increment_tolerance;
-        let floor = if increment_tolerance > 0.0 && frame.last_rhs.len() == rhs.len() {
+        let increment = if increment_tolerance > 0.0 && frame.last_rhs.len() == rhs.len() {
             increment_tolerance * distance(&rhs, &frame.last_rhs)
         } else {
             0.0
         };
+        // Round-off: a residual r of the Laplacian rows moves the projected velocities by
+        // about Δt h r / ρ; the residual that moves them by 1e-15 of the lattice speed h/Δt
+        // (rms over the rows) is noise, whatever the relative tolerance asks of a
+        // right-hand side that is itself round-off (a fluid at rest without gravity ran 66
+        // Krylov iterations per step on one). With gravity or flow it lies orders of
+        // magnitude below pressure_tolerance × ‖b‖ and changes nothing.
+        let roundoff = self.settings.rest_density * ROUNDOFF_SPEED / (info.dt * info.dt)
+            * (rhs.len() as f64).sqrt();
+        let floor = increment.max(roundoff);
         let context = SolveContext {
             step: info.step,
             iteration: info.iteration,
