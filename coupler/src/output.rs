@@ -4,7 +4,6 @@
 
 use serde::Serialize;
 use std::fs::File;
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 /// Columns of `coupling.csv`.
@@ -42,14 +41,24 @@ pub struct IterationRow {
 /// The two CSV logs.
 #[derive(Debug)]
 pub struct Logs {
-    steps: BufWriter<File>,
-    iterations: BufWriter<File>,
+    steps: csv::Writer<File>,
+    iterations: csv::Writer<File>,
 }
 
-fn create(path: &Path) -> std::io::Result<BufWriter<File>> {
-    File::create(path).map(BufWriter::new).map_err(|e| {
-        std::io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display()))
-    })
+fn create(path: &Path) -> std::io::Result<csv::Writer<File>> {
+    File::create(path)
+        .map(csv::Writer::from_writer)
+        .map_err(|e| {
+            std::io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display()))
+        })
+}
+
+/// A row of formatted values.
+fn write<I: IntoIterator<Item = String>>(
+    writer: &mut csv::Writer<File>,
+    row: I,
+) -> std::io::Result<()> {
+    writer.write_record(row).map_err(std::io::Error::from)
 }
 
 impl Logs {
@@ -62,34 +71,44 @@ impl Logs {
         })?;
         let mut steps = create(&directory.join("coupling.csv"))?;
         let mut iterations = create(&directory.join("iterations.csv"))?;
-        writeln!(steps, "{STEP_COLUMNS}")?;
-        writeln!(iterations, "{ITERATION_COLUMNS}")?;
+        write(&mut steps, STEP_COLUMNS.split(',').map(String::from))?;
+        write(
+            &mut iterations,
+            ITERATION_COLUMNS.split(',').map(String::from),
+        )?;
         Ok(Logs { steps, iterations })
     }
 
     pub fn iteration(&mut self, r: &IterationRow) -> std::io::Result<()> {
         let omega = r.omega.map(|w| format!("{w:.9e}")).unwrap_or_default();
-        writeln!(
-            self.iterations,
-            "{},{},{:.9e},{:.9e},{:.9e},{}",
-            r.step, r.iteration, r.residual, r.residual_relative, r.residual_rms, omega
+        write(
+            &mut self.iterations,
+            [
+                r.step.to_string(),
+                r.iteration.to_string(),
+                format!("{:.9e}", r.residual),
+                format!("{:.9e}", r.residual_relative),
+                format!("{:.9e}", r.residual_rms),
+                omega,
+            ],
         )
     }
 
     pub fn step(&mut self, r: &StepRow) -> std::io::Result<()> {
-        writeln!(
-            self.steps,
-            "{},{:.9e},{},{},{:.9e},{:.9e},{:.9e},{:.6e},{:.6e},{:.6e}",
-            r.step,
-            r.time,
-            r.iterations,
-            r.converged as u8,
-            r.residual_first,
-            r.residual_last,
-            r.omega_last,
-            r.fluid_seconds,
-            r.structure_seconds,
-            r.wall_seconds
+        write(
+            &mut self.steps,
+            [
+                r.step.to_string(),
+                format!("{:.9e}", r.time),
+                r.iterations.to_string(),
+                (r.converged as u8).to_string(),
+                format!("{:.9e}", r.residual_first),
+                format!("{:.9e}", r.residual_last),
+                format!("{:.9e}", r.omega_last),
+                format!("{:.6e}", r.fluid_seconds),
+                format!("{:.6e}", r.structure_seconds),
+                format!("{:.6e}", r.wall_seconds),
+            ],
         )?;
         self.steps.flush()?;
         self.iterations.flush()

@@ -5,7 +5,6 @@ use crate::error::FluidError;
 use crate::particles::{Kind, Particles};
 use crate::solver::FluidSolver;
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Writes the output directory of one fluid run.
@@ -15,7 +14,7 @@ pub struct OutputWriter {
     fields_every: u64,
     /// (time, relative file name) of every VTU written.
     frames: Vec<(f64, String)>,
-    probes: Option<std::io::BufWriter<std::fs::File>>,
+    probes: Option<csv::Writer<std::fs::File>>,
     measures: crate::probes::Probes,
 }
 
@@ -114,15 +113,17 @@ impl OutputWriter {
     ) -> Result<(), FluidError> {
         let path = self.directory.join("fluid-probes.csv");
         let measures = self.measures.measure(solver);
+        let csv_error = |e: csv::Error| io(&path)(e.into());
         if self.probes.is_none() {
             let file = std::fs::File::create(&path).map_err(io(&path))?;
-            let mut writer = std::io::BufWriter::new(file);
-            writeln!(writer, "{}", measures.names.join(",")).map_err(io(&path))?;
+            let mut writer = csv::Writer::from_writer(file);
+            writer.write_record(&measures.names).map_err(csv_error)?;
             self.probes = Some(writer);
         }
-        let values: Vec<String> = measures.values.iter().map(|v| format!("{v:.9e}")).collect();
         let writer = self.probes.as_mut().expect("opened above");
-        writeln!(writer, "{}", values.join(",")).map_err(io(&path))
+        writer
+            .write_record(measures.values.iter().map(|v| format!("{v:.9e}")))
+            .map_err(csv_error)
     }
 
     /// Flushes the probe file.

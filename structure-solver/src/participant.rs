@@ -14,7 +14,6 @@ use protocol::scene::Scene;
 use protocol::{Geometry, HandlerError, StepInfo, StructureHandler};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -52,7 +51,7 @@ pub enum StaticLoad {
 #[derive(Debug)]
 struct Output {
     directory: PathBuf,
-    probes: BufWriter<File>,
+    probes: csv::Writer<File>,
 }
 
 /// The structure participant for dimension `D`.
@@ -147,13 +146,15 @@ impl<const D: usize> StructureSolver<D> {
             path: path.clone(),
             source,
         })?;
-        let mut probes = BufWriter::new(file);
-        let mut header = String::from("time");
-        for probe in &self.model.probes {
-            header.push(',');
-            header.push_str(&probe.name);
-        }
-        writeln!(probes, "{header}").map_err(|source| StructureError::Io { path, source })?;
+        let mut probes = csv::Writer::from_writer(file);
+        let header =
+            std::iter::once("time").chain(self.model.probes.iter().map(|p| p.name.as_str()));
+        probes
+            .write_record(header)
+            .map_err(|e| StructureError::Io {
+                path,
+                source: e.into(),
+            })?;
         self.output = Some(Output {
             directory: directory.to_path_buf(),
             probes,
@@ -230,14 +231,21 @@ impl<const D: usize> StructureSolver<D> {
         self.trial_step = None;
         let start = Instant::now();
         if let Some(output) = &mut self.output {
-            let mut row = format!("{:.9e}", self.state.time);
-            for probe in &self.model.probes {
-                row.push_str(&format!(",{:.9e}", self.state.displacement[probe.dof]));
-            }
-            writeln!(output.probes, "{row}").map_err(|source| StructureError::Io {
-                path: output.directory.join("probes.csv"),
-                source,
-            })?;
+            let row = std::iter::once(self.state.time)
+                .chain(
+                    self.model
+                        .probes
+                        .iter()
+                        .map(|p| self.state.displacement[p.dof]),
+                )
+                .map(|v| format!("{v:.9e}"));
+            output
+                .probes
+                .write_record(row)
+                .map_err(|e| StructureError::Io {
+                    path: output.directory.join("probes.csv"),
+                    source: e.into(),
+                })?;
         }
         self.seconds.output += elapsed(start);
         Ok(())

@@ -187,13 +187,16 @@ fn standalone_binary_writes_probes_that_swing_about_the_static_answer() {
         .status()
         .unwrap();
     assert!(status.success());
-    let csv = std::fs::read_to_string(out.join("probes.csv")).unwrap();
-    let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some("time,midspan_deflection"));
-    let rows: Vec<(f64, f64)> = lines
-        .map(|l| {
-            let (t, w) = l.split_once(',').unwrap();
-            (t.parse().unwrap(), w.parse().unwrap())
+    let mut reader = csv::Reader::from_path(out.join("probes.csv")).unwrap();
+    assert_eq!(
+        reader.headers().unwrap(),
+        vec!["time", "midspan_deflection"]
+    );
+    let rows: Vec<(f64, f64)> = reader
+        .records()
+        .map(|r| {
+            let r = r.unwrap();
+            (r[0].parse().unwrap(), r[1].parse().unwrap())
         })
         .collect();
     assert_eq!(rows.len(), 1875, "one row per step");

@@ -101,18 +101,19 @@ fn run_scene(name: &str) -> Run {
     );
     eprintln!("{relative}: standalone run took {seconds:.3} s");
 
-    let text = std::fs::read_to_string(out.0.join("probes.csv")).expect("probes.csv");
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines
-        .next()
+    let mut reader = csv::Reader::from_path(out.0.join("probes.csv")).expect("probes.csv");
+    let header: Vec<String> = reader
+        .headers()
         .expect("probes.csv header")
-        .split(',')
+        .iter()
+        .map(String::from)
         .collect();
     assert_eq!(header[0], "time", "first column of probes.csv");
     let mut columns: Vec<Vec<f64>> = vec![Vec::new(); header.len()];
-    for (number, line) in lines.enumerate() {
-        let values: Vec<f64> = line
-            .split(',')
+    for (number, record) in reader.records().enumerate() {
+        let record = record.unwrap_or_else(|e| panic!("probes.csv row {}: {e}", number + 2));
+        let values: Vec<f64> = record
+            .iter()
             .map(|v| {
                 v.parse()
                     .unwrap_or_else(|e| panic!("probes.csv row {}: `{v}`: {e}", number + 2))

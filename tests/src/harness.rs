@@ -230,24 +230,24 @@ pub fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// A CSV file as rows of column → value.
+/// A CSV file as rows of column → value (read with the `csv` crate).
 pub fn read_csv(path: &Path) -> Vec<HashMap<String, String>> {
-    let text = std::fs::read_to_string(path)
+    let mut reader = csv::Reader::from_path(path)
         .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-    let mut lines = text.lines();
-    let header: Vec<String> = lines
-        .next()
-        .unwrap_or_default()
-        .split(',')
+    let header: Vec<String> = reader
+        .headers()
+        .unwrap_or_else(|e| panic!("{}: no header: {e}", path.display()))
+        .iter()
         .map(str::to_string)
         .collect();
-    lines
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
+    reader
+        .records()
+        .map(|record| {
+            let record = record.unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             header
                 .iter()
                 .cloned()
-                .zip(l.split(',').map(str::to_string))
+                .zip(record.iter().map(str::to_string))
                 .collect()
         })
         .collect()
