@@ -198,8 +198,13 @@ impl<const D: usize> StructureSolver<D> {
         self.nodal.copy_from_slice(&self.model.applied_load);
         if let Some(forces) = forces {
             expect_length("particle forces", forces.len(), self.particles.count() * D)?;
-            self.particles
-                .add_nodal_loads(&self.model, forces, &mut self.nodal);
+            // The fluid's forces act on the particles where the step started.
+            self.particles.add_nodal_loads(
+                &self.model,
+                forces,
+                &self.state.displacement,
+                &mut self.nodal,
+            );
             self.model.zero_constrained(&mut self.nodal);
         }
         let mapped = Instant::now();
@@ -360,8 +365,14 @@ impl<const D: usize> StructureHandler for StructureSolver<D> {
         )?;
         self.solve(info.step, info.time, info.dt, Some(forces))?;
         let start = Instant::now();
-        self.particles
-            .map_rates(&self.model, &self.trial.velocity, velocities);
+        // Velocities at the particles where the fluid holds them during the step (the
+        // configuration of its start), as the loads.
+        self.particles.map_rates(
+            &self.model,
+            &self.trial.velocity,
+            &self.state.displacement,
+            velocities,
+        );
         self.seconds.particle_mapping += elapsed(start);
         Ok(())
     }

@@ -186,12 +186,36 @@ impl FictitiousParticles {
         (ua * n1 + ub * n2, ta * n1 + tb * n2)
     }
 
+    /// The offset of particle `p` from the neutral axis in the configuration `displacement`:
+    /// r for linear kinematics, R(θ(ξ)) r for co-rotational (large-rotation) beams.
+    fn current_offset<const D: usize>(
+        &self,
+        model: &BeamModel<D>,
+        displacement: &[f64],
+        p: usize,
+    ) -> Vector3<f64> {
+        if model.is_nonlinear() {
+            let (_, theta) = self.interpolate(model, displacement, p);
+            rotate(&theta, &self.offset[p])
+        } else {
+            self.offset[p]
+        }
+    }
+
     /// Particle velocities (or accelerations) v = v(ξ) + ω(ξ) × r from nodal velocities
-    /// (or accelerations); `out` has `count × D` entries.
-    pub fn map_rates<const D: usize>(&self, model: &BeamModel<D>, nodal: &[f64], out: &mut [f64]) {
+    /// (or accelerations), r the offset in the configuration `displacement` (it matters
+    /// only for co-rotational beams); `out` has `count × D` entries.
+    pub fn map_rates<const D: usize>(
+        &self,
+        model: &BeamModel<D>,
+        nodal: &[f64],
+        displacement: &[f64],
+        out: &mut [f64],
+    ) {
         for (p, chunk) in out.chunks_exact_mut(D).enumerate() {
             let (v, omega) = self.interpolate(model, nodal, p);
-            write_vector::<D>(&(v + omega.cross(&self.offset[p])), chunk);
+            let r = self.current_offset(model, displacement, p);
+            write_vector::<D>(&(v + omega.cross(&r)), chunk);
         }
     }
 
@@ -235,11 +259,13 @@ impl FictitiousParticles {
     }
 
     /// Adds the nodal forces and moments of the particle forces `forces` (`count × D`, N)
-    /// to the global nodal vector `nodal` (eqs. 37–39).
+    /// to the global nodal vector `nodal` (eqs. 37–39), the moment arms those of the
+    /// configuration `displacement` (the adjoint of [`FictitiousParticles::map_rates`]).
     pub fn add_nodal_loads<const D: usize>(
         &self,
         model: &BeamModel<D>,
         forces: &[f64],
+        displacement: &[f64],
         nodal: &mut [f64],
     ) {
         let per_node = node_dofs(D);
@@ -254,7 +280,7 @@ impl FictitiousParticles {
             } else {
                 force
             };
-            let moment = self.offset[p].cross(&lever);
+            let moment = self.current_offset(model, displacement, p).cross(&lever);
             for (node, weight) in element
                 .nodes
                 .into_iter()

@@ -158,7 +158,12 @@ fn check_rigid<const D: usize>(
         }
     }
     let mut velocities = vec![0.0; particles.count() * D];
-    particles.map_rates(model, &nodal_velocity, &mut velocities);
+    particles.map_rates(
+        model,
+        &nodal_velocity,
+        &vec![0.0; model.dofs()],
+        &mut velocities,
+    );
     for (p, chunk) in velocities.chunks_exact(D).enumerate() {
         let expected = translation + rotation.cross(&(particles.reference_position[p] - pivot));
         for c in 0..D {
@@ -201,7 +206,7 @@ fn check_resultants<const D: usize>(model: &BeamModel<D>, particles: &Fictitious
         .map(|f| f * 100.0)
         .collect();
     let mut nodal = vec![0.0; model.dofs()];
-    particles.add_nodal_loads(model, &forces, &mut nodal);
+    particles.add_nodal_loads(model, &forces, &vec![0.0; model.dofs()], &mut nodal);
     let per_node = node_dofs(D);
     let embed = |v: &[f64]| Vector3::new(v[0], v[1], if D == 3 { v[2] } else { 0.0 });
     let (mut force, mut moment) = (Vector3::zeros(), Vector3::zeros());
@@ -233,7 +238,12 @@ fn check_resultants<const D: usize>(model: &BeamModel<D>, particles: &Fictitious
     // Power consistency: Σ f · v = F · v_nodal for any nodal velocity.
     let nodal_velocity = noise(model.dofs(), 11);
     let mut velocities = vec![0.0; particles.count() * D];
-    particles.map_rates(model, &nodal_velocity, &mut velocities);
+    particles.map_rates(
+        model,
+        &nodal_velocity,
+        &vec![0.0; model.dofs()],
+        &mut velocities,
+    );
     let particle_power: f64 = forces.iter().zip(&velocities).map(|(f, v)| f * v).sum();
     let nodal_power: f64 = nodal.iter().zip(&nodal_velocity).map(|(f, v)| f * v).sum();
     assert!(
@@ -321,7 +331,7 @@ fn uniform_load_through_the_particles_reproduces_the_static_plate_answer() {
         }
         let mut nodal = model.applied_load.clone();
         assert!(nodal.iter().all(|v| *v == 0.0));
-        particles.add_nodal_loads(&model, &forces, &mut nodal);
+        particles.add_nodal_loads(&model, &forces, &vec![0.0; model.dofs()], &mut nodal);
         let structure_parameters = Parameters::new(Default::default(), 0.0, 1e-10, 10);
         let mut stepper = TimeStepper::new(structure_parameters, model.dofs());
         let displacement = stepper.static_solution(&model, &nodal).unwrap();
@@ -331,4 +341,58 @@ fn uniform_load_through_the_particles_reproduces_the_static_plate_answer() {
             "{name}: {w:e} vs {expected:e}"
         );
     }
+}
+
+/// Co-rotational beams: after a rigid rotation by 1.2 rad of the whole plate about its
+/// start, a rigid angular velocity maps to v = ω × (x − pivot) at the rotated particles
+/// (exactly, not with the reference offsets), and the mapped loads keep the power of the
+/// particle forces in that configuration.
+#[test]
+fn corotational_mapping_uses_the_rotated_offsets() {
+    let (model, particles) = plate(&["structure.geometry=\"corotational\""]);
+    assert!(model.is_nonlinear());
+    let per_node = node_dofs(2);
+    let angle: f64 = 1.2;
+    let pivot = model.nodes[0];
+    let (c, s) = (angle.cos(), angle.sin());
+    let turn = |v: Vector3<f64>| Vector3::new(c * v.x - s * v.y, s * v.x + c * v.y, 0.0);
+    let mut displacement = vec![0.0; model.dofs()];
+    for (node, x) in model.nodes.iter().enumerate() {
+        let moved = pivot + turn(x - pivot) - x;
+        displacement[node * per_node] = moved.x;
+        displacement[node * per_node + 1] = moved.y;
+        displacement[node * per_node + 2] = angle;
+    }
+    let mut positions = vec![0.0; particles.count() * 2];
+    particles.map_positions(&model, &displacement, &mut positions);
+    let omega = 0.7;
+    let mut nodal_velocity = vec![0.0; model.dofs()];
+    for (node, x) in model.nodes.iter().enumerate() {
+        let r = turn(x - pivot);
+        nodal_velocity[node * per_node] = -omega * r.y;
+        nodal_velocity[node * per_node + 1] = omega * r.x;
+        nodal_velocity[node * per_node + 2] = omega;
+    }
+    let mut velocities = vec![0.0; particles.count() * 2];
+    particles.map_rates(&model, &nodal_velocity, &displacement, &mut velocities);
+    for p in 0..particles.count() {
+        let (x, y) = (positions[2 * p] - pivot.x, positions[2 * p + 1] - pivot.y);
+        let expected = [-omega * y, omega * x];
+        for a in 0..2 {
+            assert!(
+                (velocities[2 * p + a] - expected[a]).abs() < 1e-12,
+                "particle {p}: {} against {}",
+                velocities[2 * p + a],
+                expected[a]
+            );
+        }
+    }
+    let forces: Vec<f64> = noise(particles.count() * 2, 5);
+    let mut nodal = vec![0.0; model.dofs()];
+    particles.add_nodal_loads(&model, &forces, &displacement, &mut nodal);
+    let check = noise(model.dofs(), 9);
+    particles.map_rates(&model, &check, &displacement, &mut velocities);
+    let particle_power: f64 = forces.iter().zip(&velocities).map(|(f, v)| f * v).sum();
+    let nodal_power: f64 = nodal.iter().zip(&check).map(|(f, v)| f * v).sum();
+    assert!((particle_power - nodal_power).abs() < 1e-12 * nodal_power.abs().max(1.0));
 }

@@ -170,6 +170,52 @@ fn iterative_coupling_converges_every_step_and_settles_on_the_static_deflection(
     );
 }
 
+/// The co-rotational beam option coupled to the fluid: on the benchmark's small deflection
+/// (δ/L ≈ 7e-5, rotations ≈ 3e-4 rad) large-rotation kinematics must change nothing, so
+/// every step converges and the mid-span history equals the linear beam's to 1e-3 of the
+/// static deflection. The geometric terms are O(θ²) ≈ 1e-7 of it; what separates the runs
+/// is the coupling tolerance ε = 1e-3, which accepts iterates anywhere within ε of the
+/// step's first residual once the two structure solves differ at round-off (measured:
+/// 1.6e-4).
+#[test]
+fn corotational_beams_couple_and_match_the_linear_plate_at_small_deflection() {
+    let linear = run("plate-linear", &[]);
+    let corotational = run(
+        "plate-corotational",
+        &["structure.geometry=\"corotational\""],
+    );
+    for r in [&linear, &corotational] {
+        assert!(
+            r.coupler.success() && r.fluid.success() && r.structure.success(),
+            "{}",
+            r.logs()
+        );
+        let converged = column(&read_csv(&r.out.join("coupling.csv")), "converged");
+        assert!(converged.iter().all(|c| *c == 1.0), "{}", r.logs());
+    }
+    let a = column(
+        &read_csv(&linear.out.join("probes.csv")),
+        "midspan_deflection",
+    );
+    let b = column(
+        &read_csv(&corotational.out.join("probes.csv")),
+        "midspan_deflection",
+    );
+    assert_eq!(a.len(), STEPS);
+    assert_eq!(b.len(), STEPS);
+    let scale = 7.0413e-5;
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs() / scale)
+        .fold(0.0, f64::max);
+    println!("largest difference corotational − linear: {worst:.2e} of the static deflection");
+    assert!(
+        worst < 1e-3,
+        "the histories differ by {worst:.2e} of the static deflection"
+    );
+}
+
 #[test]
 fn css_diverges_and_the_coupler_reports_the_step() {
     let run = run("plate-css", &["coupling.scheme=\"explicit\""]);

@@ -332,12 +332,6 @@ impl Scene {
             self.check_fluid_time_step(check, fluid)?;
             if let Some(structure) = &self.structure {
                 self.check_beams_in_fluid(check, fluid, structure)?;
-                if structure.geometry == structure::BeamGeometry::Corotational {
-                    return Err(check.error(
-                        "structure.geometry",
-                        "\"corotational\" beams run structure-only for now: the fictitious-particle mapping (velocities, moments, volumes) is linear in the rotations; use \"linear\" in a coupled scene",
-                    ));
-                }
             }
         }
         Ok(())

@@ -79,10 +79,11 @@ pub struct Structure {
     #[serde(default)]
     pub shear_rigid: bool,
     /// Kinematics of the beams: `linear` (small displacements and rotations, the paper) or
-    /// `corotational` (2D, structure-only scenes: large displacements and rotations with
-    /// small strains; each element's linear Timoshenko stiffness acts in a frame that
-    /// follows its chord, with Newton on the full nonlinear residual and the consistent
-    /// tangent; static answers by load increments). Default `linear`.
+    /// `corotational` (2D: large displacements and rotations with small strains; each
+    /// element's linear Timoshenko stiffness acts in a frame that follows its chord, with
+    /// Newton on the full nonlinear residual and the consistent tangent; static answers by
+    /// load increments; the fictitious particles' offsets rotate with the section).
+    /// Default `linear`.
     #[serde(default)]
     pub geometry: BeamGeometry,
     /// Shear correction factor κ. Default 5/6 (rectangular section).
