@@ -241,7 +241,23 @@ impl Endpoint {
             .initial_max_slice_len(settings::INITIAL_SLICE_LEN)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .create()
-            .map_err(setup(format!("publisher of {}", names.data(role))))?;
+            .map_err(|e| {
+                // Each role has one publisher per run: a second one means the run id is taken.
+                let detail = format!("{e:?}");
+                if detail.contains("ExceedsMaxSupportedPublishers") {
+                    TransportError::Setup {
+                        what: format!("the {} of run `{run_id}`", role.name()),
+                        detail: format!(
+                            "the run id `{run_id}` is in use: a {} of that run is alive; give \
+                             another run id (scripts/run makes a fresh one unless --run-id is \
+                             given) or stop that run first",
+                            role.name()
+                        ),
+                    }
+                } else {
+                    setup(format!("publisher of {}", names.data(role)))(e)
+                }
+            })?;
         let own_wake = open_wake(&node, &names.wake(role))?;
         let listener = own_wake
             .listener_builder()

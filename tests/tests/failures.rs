@@ -248,3 +248,56 @@ fn two_runs_at_the_same_time_do_not_interfere() {
     assert!(column(&rows_a, "iterations").iter().all(|&n| n == 3.0));
     assert!(column(&rows_b, "iterations").iter().all(|&n| n == 7.0));
 }
+
+/// A second process started with the run id of a live run is refused at once with a message
+/// that says so, and the live run is not disturbed.
+#[test]
+fn a_run_id_in_use_is_refused_and_the_live_run_goes_on() {
+    let _guard = serial();
+    let before = shm_entries();
+    let live = ModelRun::new(&["time.end=2.0"]);
+    let (run_id, out, mut processes) = live.start("in-use");
+    std::thread::sleep(Duration::from_millis(500));
+    let second_out = fsi_tests::harness::output_dir(&format!("{run_id}-second"));
+    let scene = fsi_tests::harness::repo_root().join("tests/scenes/added-mass.toml");
+    let args = vec![
+        "--scene".to_string(),
+        scene.display().to_string(),
+        "--run-id".into(),
+        run_id.clone(),
+        "--out".into(),
+        second_out.display().to_string(),
+    ];
+    let mut second = vec![fsi_tests::harness::spawn(
+        "coupler",
+        &fsi_tests::harness::bin("coupler"),
+        &args,
+        &second_out,
+    )];
+    let refused = wait_all(&mut second, Duration::from_secs(10));
+    let o = &refused[0];
+    assert!(
+        !o.success(),
+        "a second coupler of run {run_id} ran: {}",
+        o.log
+    );
+    assert!(
+        o.exited_after < 3.0,
+        "refused after {:.1} s",
+        o.exited_after
+    );
+    assert!(
+        o.log.contains(&format!(
+            "the run id `{run_id}` is in use: a coupler of that run is alive"
+        )),
+        "{}",
+        o.log
+    );
+    let outcomes = wait_all(&mut processes, Duration::from_secs(60));
+    for o in &outcomes {
+        assert!(o.success(), "{} of the live run failed: {}", o.name, o.log);
+    }
+    let rows = fsi_tests::harness::read_csv(&out.join("coupling.csv"));
+    assert_eq!(rows.len(), 2000, "the live run completed");
+    assert_no_stale_resources(&run_id, &before);
+}
