@@ -66,23 +66,15 @@ fn standalone<const D: usize>(scene: &Scene, out: &std::path::Path) -> Result<()
     let started = std::time::Instant::now();
     let mut progress = Progress::default();
     let result = integrate::<D>(scene, out, &mut progress);
-    let summary = RunSummary {
-        scene: scene.scene.name.clone(),
-        kind: RunKind::FluidOnly.to_string(),
-        status: if result.is_ok() {
-            "completed"
-        } else {
-            "failed"
-        }
-        .into(),
-        error: result.as_ref().err().map(|e| format!("{e:#}")),
-        dimension: D,
-        dt: scene.time.step,
-        steps: progress.steps,
-        simulated_seconds: progress.time,
-        wall_seconds: started.elapsed().as_secs_f64(),
-        details: progress.details,
-    };
+    let summary = RunSummary::new(
+        scene,
+        RunKind::FluidOnly,
+        &result,
+        progress.steps,
+        progress.time,
+        started.elapsed().as_secs_f64(),
+        progress.details,
+    );
     let written = summary
         .write(out)
         .with_context(|| format!("writing summary.json into {}", out.display()));

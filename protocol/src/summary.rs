@@ -28,6 +28,36 @@ pub struct RunSummary {
 }
 
 impl RunSummary {
+    /// The summary of a run of `scene` of the given kind that ended with `outcome`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new<E: std::fmt::Display>(
+        scene: &crate::scene::Scene,
+        kind: crate::scene::RunKind,
+        outcome: &Result<(), E>,
+        steps: u64,
+        simulated_seconds: f64,
+        wall_seconds: f64,
+        details: serde_json::Value,
+    ) -> Self {
+        Self {
+            scene: scene.scene.name.clone(),
+            kind: kind.to_string(),
+            status: if outcome.is_ok() {
+                "completed"
+            } else {
+                "failed"
+            }
+            .into(),
+            error: outcome.as_ref().err().map(|e| format!("{e:#}")),
+            dimension: scene.scene.dimension,
+            dt: scene.time.step,
+            steps,
+            simulated_seconds,
+            wall_seconds,
+            details,
+        }
+    }
+
     /// Writes `summary.json` into `directory`.
     pub fn write(&self, directory: &Path) -> std::io::Result<PathBuf> {
         std::fs::create_dir_all(directory)?;

@@ -70,27 +70,20 @@ fn run_dimension<const D: usize>(args: &Args, scene: &Scene) -> Result<()> {
             .run_standalone(steps, scene.time.step)
             .context("standalone run")
             .and_then(|()| solver.finish_outputs().map_err(anyhow::Error::from));
-        let summary = RunSummary {
-            scene: scene.scene.name.clone(),
-            kind: RunKind::StructureOnly.to_string(),
-            status: if result.is_ok() {
-                "completed"
-            } else {
-                "failed"
-            }
-            .into(),
-            error: result.as_ref().err().map(|e| format!("{e:#}")),
-            dimension: D,
-            dt: scene.time.step,
-            steps: solver.accepted().0,
-            simulated_seconds: solver.accepted().1,
-            wall_seconds: started.elapsed().as_secs_f64(),
-            details: serde_json::json!({
+        let (steps_done, time) = solver.accepted();
+        let summary = RunSummary::new(
+            scene,
+            RunKind::StructureOnly,
+            &result,
+            steps_done,
+            time,
+            started.elapsed().as_secs_f64(),
+            serde_json::json!({
                 "elements": solver.model.elements.len(),
                 "degrees_of_freedom": solver.model.dofs(),
                 "newton_iterations": solver.newton_iterations(),
             }),
-        };
+        );
         summary
             .write(&out)
             .with_context(|| format!("writing summary.json into {}", out.display()))?;

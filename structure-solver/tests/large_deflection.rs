@@ -14,6 +14,8 @@
 //!   ½ vᵀ M v + U(δ) − F·δ kept to 0.5 % by the trapezoidal rule (α = 0), and the Newton
 //!   loop on the full residual converges in every step.
 
+mod common;
+
 use protocol::scene::Scene;
 use std::path::Path;
 use structure_solver::{Parameters, StaticLoad, StructureSolver, TimeStepper};
@@ -68,7 +70,7 @@ component = "rotation_z"
 "#,
         force = -load
     );
-    Scene::parse(&text, Path::new("large-cantilever.toml"), &[]).expect("valid scene")
+    common::scene(&text, &[])
 }
 
 /// The elastica of a cantilever (L = 1, E I = 1) under a vertical tip load k: (u/L, w/L, θ)

@@ -346,56 +346,9 @@ fn collect(
     tables: &mut Vec<Table>,
 ) {
     let node = resolve(node, defs);
-    // An internally tagged enum: a `kind` row, then each variant's keys.
-    let tagged = node
-        .get("oneOf")
-        .and_then(Value::as_array)
-        .filter(|v| v.iter().all(is_table))
-        .cloned();
-    if let Some(variants) = tagged {
-        {
-            let mut rows = Vec::new();
-            let mut kinds = Vec::new();
-            for v in &variants {
-                let value = v["properties"]["kind"]["const"]
-                    .as_str()
-                    .unwrap_or("")
-                    .to_string();
-                kinds.push((value, text(v, "description")));
-            }
-            rows.push(Row {
-                key: format!("{key}.kind"),
-                kind: "string".into(),
-                default: default_kind(&node),
-                allowed: quoted(&kinds),
-                meaning: describe_choices(&kinds),
-                bounds: Bounds::default(),
-                variant: None,
-            });
-            for (v, (value, _)) in variants.iter().zip(&kinds) {
-                let required = required_of(v);
-                for (name, field) in ordered(v, &[]) {
-                    if name == "kind" {
-                        continue;
-                    }
-                    let field = resolve(&field, defs);
-                    let mut row = leaf(
-                        &format!("{key}.{name}"),
-                        &field,
-                        required.contains(&name),
-                        &format!("(kind = `\"{value}\"`) "),
-                    );
-                    row.variant = Some(value.clone());
-                    rows.push(row);
-                }
-            }
-            tables.push(Table {
-                heading: heading.to_string(),
-                description: meaning(&node),
-                rows,
-            });
-            return;
-        }
+    if let Some(variants) = tagged_variants(&node) {
+        tables.push(tagged_table(key, heading, &node, &variants, defs));
+        return;
     }
     let required = required_of(&node);
     let mut rows = Vec::new();
@@ -404,12 +357,7 @@ fn collect(
         let field_key = format!("{key}.{name}");
         let field = resolve(&field, defs);
         let items = field.get("items").map(|i| resolve(i, defs));
-        if is_table(&field)
-            || field
-                .get("oneOf")
-                .and_then(Value::as_array)
-                .is_some_and(|v| v.iter().all(is_table))
-        {
+        if is_table(&field) || tagged_variants(&field).is_some() {
             nested.push((field_key.clone(), format!("[{field_key}]"), field));
         } else if let Some(items) = items.filter(is_table) {
             let mut items = items;
@@ -432,6 +380,64 @@ fn collect(
     });
     for (k, h, n) in nested {
         collect(&k, &h, &n, defs, tables);
+    }
+}
+
+/// The variants of an internally tagged enum (`coupling.accelerator`), if `node` is one.
+fn tagged_variants(node: &Value) -> Option<Vec<Value>> {
+    node.get("oneOf")
+        .and_then(Value::as_array)
+        .filter(|v| v.iter().all(is_table))
+        .cloned()
+}
+
+/// The table of a tagged enum: a `kind` row, then each variant's keys.
+fn tagged_table(
+    key: &str,
+    heading: &str,
+    node: &Value,
+    variants: &[Value],
+    defs: &Map<String, Value>,
+) -> Table {
+    let mut rows = Vec::new();
+    let mut kinds = Vec::new();
+    for v in variants {
+        let value = v["properties"]["kind"]["const"]
+            .as_str()
+            .unwrap_or("")
+            .to_string();
+        kinds.push((value, text(v, "description")));
+    }
+    rows.push(Row {
+        key: format!("{key}.kind"),
+        kind: "string".into(),
+        default: default_kind(node),
+        allowed: quoted(&kinds),
+        meaning: describe_choices(&kinds),
+        bounds: Bounds::default(),
+        variant: None,
+    });
+    for (v, (value, _)) in variants.iter().zip(&kinds) {
+        let required = required_of(v);
+        for (name, field) in ordered(v, &[]) {
+            if name == "kind" {
+                continue;
+            }
+            let field = resolve(&field, defs);
+            let mut row = leaf(
+                &format!("{key}.{name}"),
+                &field,
+                required.contains(&name),
+                &format!("(kind = `\"{value}\"`) "),
+            );
+            row.variant = Some(value.clone());
+            rows.push(row);
+        }
+    }
+    Table {
+        heading: heading.to_string(),
+        description: meaning(node),
+        rows,
     }
 }
 
