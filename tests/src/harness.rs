@@ -421,3 +421,46 @@ impl ModelRun {
         }
     }
 }
+
+/// The project venv's interpreter (with numpy, iceoryx2 and the `fsi_participant` library),
+/// made by `scripts/python-env` if needed; panics with the reason if it cannot be made.
+pub fn python() -> PathBuf {
+    let script = repo_root().join("scripts/python-env");
+    let output = Command::new(&script)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", script.display()));
+    assert!(
+        output.status.success(),
+        "{} could not create the Python environment (it needs python3 ≥ 3.11 with venv and \
+         access to PyPI):\n{}",
+        script.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let path = PathBuf::from(String::from_utf8_lossy(&output.stdout).trim());
+    assert!(
+        path.exists(),
+        "{} printed `{}`, which does not exist",
+        script.display(),
+        path.display()
+    );
+    path
+}
+
+/// Resolves `scene` with `--set` overrides into `<out>/scene.toml`, as scripts/run does, and
+/// returns its path.
+pub fn resolve_scene(scene: &Path, sets: &[String], out: &Path) -> PathBuf {
+    let resolved = out.join("scene.toml");
+    let mut check = Command::new(bin("fsi-scene"));
+    check.arg("check").arg(scene).arg("--write").arg(&resolved);
+    for s in sets {
+        check.arg("--set").arg(s);
+    }
+    let checked = check.output().expect("fsi-scene runs");
+    assert!(
+        checked.status.success(),
+        "fsi-scene check {}: {}",
+        scene.display(),
+        String::from_utf8_lossy(&checked.stderr)
+    );
+    resolved
+}
