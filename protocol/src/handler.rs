@@ -12,7 +12,8 @@
 pub type HandlerError = Box<dyn std::error::Error + Send + Sync + 'static>;
 
 /// Per-particle flag: the particle lies on a side of a body that no fluid touches (e.g. the
-/// underside of the tank-bottom plate). The fluid treats it as a free-surface particle (p = 0).
+/// underside of the tank-bottom plate). The fluid puts p = 0 on that face, half a spacing
+/// outside the particle (PROTOCOL.md §3), not at the particle itself.
 pub const FLAG_FREE_SIDE: u32 = 1;
 
 /// Fictitious particles as declared by the structure at the handshake (and updated on
