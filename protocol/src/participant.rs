@@ -54,6 +54,8 @@ pub struct Participant {
     /// The message being answered.
     current: Option<Received>,
     stats: ParticipantStats,
+    /// The fluid refused the declaration: that answer was the last message (no Abort after it).
+    refused: bool,
 }
 
 impl fmt::Debug for Participant {
@@ -79,6 +81,7 @@ impl Participant {
             shape: None,
             current: None,
             stats: ParticipantStats::default(),
+            refused: false,
         })
     }
 
@@ -164,6 +167,7 @@ impl Participant {
             other => ack.set_text(&other.to_string()),
         }
         let _ = self.endpoint.send(ack, &[]);
+        self.refused = true;
     }
 
     /// Waits for the coupler's next command.
@@ -328,9 +332,15 @@ impl Participant {
     }
 
     /// Tells the peers why this participant stops (unless the error is a peer's own Abort),
-    /// and returns the error.
+    /// and returns the error. After a refused declaration nothing more is sent: the refusal
+    /// was the answer, and the participant stays until the coupler has read it and stopped
+    /// the run.
     pub fn abort(&mut self, error: DriverError) -> DriverError {
         self.current = None;
+        if self.refused {
+            self.endpoint.linger(&[Role::Coupler], LINGER);
+            return error;
+        }
         fail(&mut self.endpoint, error)
     }
 }

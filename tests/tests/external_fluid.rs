@@ -51,7 +51,10 @@ fn start(tag: &str, end: f64) -> (String, PathBuf, Vec<Process>) {
     let python = python();
     let run_id = unique_run_id(tag);
     let out = output_dir(&run_id);
-    let sets = [format!("time.end={end}"), "output.fields_every=0".to_string()];
+    let sets = [
+        format!("time.end={end}"),
+        "output.fields_every=0".to_string(),
+    ];
     let resolved = resolve_scene(
         &repo_root().join("scenes/hydrostatic-plate.toml"),
         &sets,
@@ -132,7 +135,12 @@ fn the_python_fluid_replaces_the_rust_fluid_on_the_hydrostatic_plate() {
         assert!(o.success(), "{} failed\n{}", o.name, logs(&outcomes));
     }
     let steps = read_csv(&out.join("coupling.csv"));
-    assert_eq!(steps.len(), (END / DT).round() as usize, "{}", logs(&outcomes));
+    assert_eq!(
+        steps.len(),
+        (END / DT).round() as usize,
+        "{}",
+        logs(&outcomes)
+    );
     let converged = column(&steps, "converged");
     assert!(
         converged.iter().all(|&c| c == 1.0),
