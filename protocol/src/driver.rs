@@ -465,6 +465,15 @@ impl CouplerLink {
             from == Role::Structure && Self::matches(h, Command::Iterate, &info)
         })?;
         expect_len(&reply, len, "structure velocities")?;
+        if let Some(index) = first_non_finite(reply.payload()) {
+            return Err(DriverError::NonFinite {
+                role: Role::Structure,
+                what: "velocities",
+                step: info.step,
+                iteration: u64::from(info.iteration),
+                index,
+            });
+        }
         let times = ExchangeTimes {
             fluid,
             structure: reply.user_header().compute_seconds,

@@ -298,6 +298,15 @@ impl Participant {
             from == Role::Structure && g.command() == Some(Command::AcceptStep) && g.step == step
         })?;
         expect_len(&geometry, n * d + n, "accepted geometry")?;
+        if let Some(index) = first_non_finite(geometry.payload()) {
+            return Err(DriverError::NonFinite {
+                role: Role::Structure,
+                what: "geometry",
+                step,
+                iteration: h.iteration,
+                index,
+            });
+        }
         let compute = Instant::now();
         let (positions, volumes) = geometry.payload().split_at(n * d);
         commit(sample.payload(), positions, volumes).map_err(|e| solver_error(self.role, &h, e))?;

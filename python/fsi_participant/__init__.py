@@ -21,7 +21,7 @@ from .participant import (
     Declaration, HandshakeRefused, Refused, Stats, StepInfo, check_buffer, drive_fluid,
     drive_structure,
 )
-from .run import load_scene, logger, output_directory, run
+from .cli import load_scene, logger, output_directory, run
 from .transport import Endpoint, Failure, PeerAborted
 from .wire import FLAG_FREE_SIDE, PROTOCOL_VERSION, Command, FsiHeader, Role, Status
 

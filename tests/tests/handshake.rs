@@ -1,5 +1,5 @@
 //! A structure whose declaration breaks PROTOCOL.md §3 is refused at the handshake, end to
-//! end: `tests/python/wrong_declaration.py` (a structure on the `fsi_participant` library)
+//! end: `tests/python/faulty.py` (a structure on the `fsi_participant` library)
 //! declares the benchmark plate shifted 0.3 d off the fluid's lattice, or with a layer
 //! missing, to the real coupler and fluid-solver. The fluid refuses it once (its answer to
 //! Initialize, no Abort after it), the coupler stops the run with the fluid's reason, every
@@ -41,10 +41,12 @@ fn refused(mode: &str) -> Vec<Outcome> {
     ];
     let mut structure_args = vec![
         repo_root()
-            .join("tests/python/wrong_declaration.py")
+            .join("tests/python/faulty.py")
             .display()
             .to_string(),
-        "--mode".into(),
+        "--role".into(),
+        "structure".into(),
+        "--fault".into(),
         mode.into(),
     ];
     structure_args.extend(args.iter().cloned());
