@@ -208,6 +208,28 @@ fn open_wake(node: &Node<Ipc>, name: &str) -> Result<event::PortFactory<Ipc>, Tr
         .map_err(setup(format!("service {name}")))
 }
 
+/// Names of the dead iceoryx2 nodes of run `run_id` (`fsi-<run>-<role>`).
+fn dead_nodes_of_run(run_id: &str) -> Vec<String> {
+    use iceoryx2::node::NodeView;
+    let prefix = format!("fsi-{run_id}-");
+    let mut dead = Vec::new();
+    let _ = Node::<Ipc>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = &state
+            && let Some(details) = view.details()
+        {
+            let name = details.name().as_str();
+            if name
+                .strip_prefix(&prefix)
+                .is_some_and(|role| Role::ALL.iter().any(|r| r.name() == role))
+            {
+                dead.push(name.to_string());
+            }
+        }
+        CallbackProgression::Continue
+    });
+    dead
+}
+
 /// Silences iceoryx2's own logging below errors ("no config file loaded" and the like).
 fn quiet_iceoryx() {
     static ONCE: std::sync::Once = std::sync::Once::new();
@@ -227,6 +249,11 @@ impl Endpoint {
             what: "run id".into(),
             detail,
         })?;
+        // A run of this id that ended without cleaning up (a machine crash, every process
+        // killed) leaves dead nodes whose ports still hold the services' slots: the id would
+        // look in use. They are listed before this process's node exists (iceoryx2 may remove
+        // dead nodes as soon as a node opens a service), removed once it does, and reported.
+        let stale = dead_nodes_of_run(names.run_id());
         let node_name = names.node(role);
         let node = NodeBuilder::new()
             .name(&NodeName::new(&node_name).map_err(setup(format!("node name {node_name}")))?)
@@ -234,6 +261,22 @@ impl Endpoint {
             .map_err(setup(format!("node {node_name}")))?;
         // Installs iceoryx2's SIGINT/SIGTERM handler now, so that a signal is seen in waits.
         let _ = node.wait(Duration::ZERO);
+        if !stale.is_empty() {
+            let _ = node.try_cleanup_dead_nodes();
+            let left = dead_nodes_of_run(names.run_id());
+            tracing::warn!(
+                "run `{}`: found {} dead process(es) of an earlier run with this id, left by a \
+                 crash ({}); {}",
+                names.run_id(),
+                stale.len(),
+                stale.join(", "),
+                if left.is_empty() {
+                    "their stale shared memory is removed".to_string()
+                } else {
+                    format!("could not remove the resources of {}", left.join(", "))
+                }
+            );
+        }
 
         let own_data = open_data(&node, &names.data(role))?;
         let publisher = own_data

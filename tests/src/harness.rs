@@ -373,10 +373,15 @@ impl ModelRun {
         self
     }
 
-    /// Starts the three processes.
+    /// Starts the three processes with a fresh run id.
     pub fn start(&self, tag: &str) -> (String, PathBuf, Vec<Process>) {
-        let run_id = unique_run_id(tag);
-        let out = output_dir(&run_id);
+        self.start_as(unique_run_id(tag), "")
+    }
+
+    /// Starts the three processes with run id `run_id`, outputs in
+    /// `target/test-runs/<run id><suffix>`.
+    pub fn start_as(&self, run_id: String, suffix: &str) -> (String, PathBuf, Vec<Process>) {
+        let out = output_dir(&format!("{run_id}{suffix}"));
         let scene = repo_root().join("tests/scenes/added-mass.toml");
         let mut coupler_args = vec![
             "--scene".to_string(),
@@ -463,4 +468,12 @@ pub fn resolve_scene(scene: &Path, sets: &[String], out: &Path) -> PathBuf {
         String::from_utf8_lossy(&checked.stderr)
     );
     resolved
+}
+
+/// Data rows written so far to a CSV file that a running process appends to (0 if it does not
+/// exist yet).
+pub fn csv_rows_so_far(path: &Path) -> usize {
+    std::fs::read_to_string(path)
+        .map(|t| t.lines().count().saturating_sub(1))
+        .unwrap_or(0)
 }

@@ -301,3 +301,57 @@ fn a_run_id_in_use_is_refused_and_the_live_run_goes_on() {
     assert_eq!(rows.len(), 2000, "the live run completed");
     assert_no_stale_resources(&run_id, &before);
 }
+
+/// A run whose three processes all die at once (as in a machine crash) leaves dead nodes and
+/// their shared memory behind; the next run with the same id is not blocked by them: it
+/// removes them at start, says so, and runs to the end.
+#[test]
+fn a_stale_run_left_by_a_crash_is_cleaned_by_the_next_run_with_its_id() {
+    let _guard = serial();
+    let before = shm_entries();
+    let crashed = ModelRun::new(&["time.end=1000.0"]);
+    let (run_id, out, mut processes) = crashed.start("stale");
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while fsi_tests::harness::csv_rows_so_far(&out.join("coupling.csv")) < 20 {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the run did not get going"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for p in &processes {
+        let _ = std::process::Command::new("kill")
+            .args(["-KILL", &p.child.id().to_string()])
+            .status();
+    }
+    let _ = wait_all(&mut processes, Duration::from_secs(5));
+    let stale = fsi_tests::harness::nodes_of_run(&run_id);
+    assert_eq!(
+        stale.len(),
+        3,
+        "the crash should leave the three dead nodes: {stale:?}"
+    );
+
+    let next = ModelRun::new(&["time.end=0.2"]);
+    let (_, next_out, mut processes) = next.start_as(run_id.clone(), "-next");
+    let outcomes = wait_all(&mut processes, Duration::from_secs(60));
+    let logs: String = outcomes
+        .iter()
+        .map(|o| format!("--- {}\n{}\n", o.name, o.log))
+        .collect();
+    for o in &outcomes {
+        assert!(o.success(), "{} of the next run failed\n{logs}", o.name);
+    }
+    assert!(
+        logs.contains(&format!(
+            "run `{run_id}`: found 3 dead process(es) of an earlier run with this id, left by \
+             a crash"
+        )) && logs.contains("their stale shared memory is removed"),
+        "the next run must say that it cleaned up\n{logs}"
+    );
+    assert_eq!(
+        fsi_tests::harness::read_csv(&next_out.join("coupling.csv")).len(),
+        200
+    );
+    assert_no_stale_resources(&run_id, &before);
+}
