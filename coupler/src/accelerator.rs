@@ -16,6 +16,33 @@ pub trait Accelerator: Send {
     }
     /// Short name for logs and summaries.
     fn name(&self) -> &'static str;
+    /// Everything that carries over from one step to the next (Aitken's ω, IQN-ILS's
+    /// columns), encoded for a checkpoint; empty for an accelerator without such state.
+    fn save_state(&self) -> Vec<u8> {
+        Vec::new()
+    }
+    /// Restores what [`Accelerator::save_state`] wrote.
+    fn restore_state(&mut self, bytes: &[u8]) -> Result<(), String> {
+        if bytes.is_empty() {
+            Ok(())
+        } else {
+            Err(format!(
+                "`{}` keeps no state, the checkpoint holds some",
+                self.name()
+            ))
+        }
+    }
+}
+
+fn encode<T: serde::Serialize>(state: &T) -> Vec<u8> {
+    bincode::serde::encode_to_vec(state, bincode::config::standard())
+        .expect("accelerator state is plain data")
+}
+
+fn decode<T: serde::de::DeserializeOwned>(name: &str, bytes: &[u8]) -> Result<T, String> {
+    bincode::serde::decode_from_slice(bytes, bincode::config::standard())
+        .map(|(state, _)| state)
+        .map_err(|e| format!("the checkpoint's `{name}` state does not decode: {e}"))
 }
 
 /// Builds the accelerator a scene asks for.
@@ -83,7 +110,7 @@ impl Accelerator for Constant {
 
 /// Aitken's dynamic relaxation (paper eq. 45):
 /// ω^{l+1} = −ω^l · r^l·(r^{l+1} − r^l) / ‖r^{l+1} − r^l‖², clamped to |ω| ≤ bound.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Aitken {
     initial: f64,
     bound: f64,
@@ -150,6 +177,15 @@ impl Accelerator for Aitken {
     fn name(&self) -> &'static str {
         "aitken"
     }
+
+    fn save_state(&self) -> Vec<u8> {
+        encode(self)
+    }
+
+    fn restore_state(&mut self, bytes: &[u8]) -> Result<(), String> {
+        *self = decode(self.name(), bytes)?;
+        Ok(())
+    }
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -158,7 +194,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// One column pair of the quasi-Newton model: a change of residual and the change of output
 /// that came with it.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 struct Column {
     residual: Vec<f64>,
     output: Vec<f64>,
@@ -167,7 +203,7 @@ struct Column {
 /// IQN-ILS: u^{l+1} = ũ^l + W α, α = argmin ‖V α + r^l‖ (V: residual differences, W: output
 /// differences), solved by modified Gram–Schmidt with a filter that drops near-dependent
 /// columns; the columns of the last `reuse_steps` steps are kept.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct IqnIls {
     initial: f64,
     reuse_steps: usize,
@@ -282,6 +318,15 @@ impl Accelerator for IqnIls {
 
     fn name(&self) -> &'static str {
         "iqn-ils"
+    }
+
+    fn save_state(&self) -> Vec<u8> {
+        encode(self)
+    }
+
+    fn restore_state(&mut self, bytes: &[u8]) -> Result<(), String> {
+        *self = decode(self.name(), bytes)?;
+        Ok(())
     }
 }
 

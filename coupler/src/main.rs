@@ -31,7 +31,21 @@ fn run(args: Args) -> Result<()> {
         .map_err(anyhow::Error::msg)?
         .to_string();
     let out = args.common.output_directory(&scene);
-    let mut logs = Logs::create(&out)?;
+    let restart_step = match &args.common.restart {
+        Some(dir) => Some(protocol::checkpoint::step_of(dir).with_context(|| {
+            format!(
+                "--restart {}: not a checkpoint directory (…/checkpoints/step-<n>)",
+                dir.display()
+            )
+        })?),
+        None => None,
+    };
+    let mut logs = Logs::open(&out, restart_step)?;
+    let checkpoints = scheme::Checkpointing {
+        out: out.clone(),
+        every: scene.output.checkpoint_every,
+        restart: args.common.restart.clone(),
+    };
     let mut summary = Summary {
         scene: scene.scene.name.clone(),
         kind: "coupled".into(),
@@ -53,7 +67,7 @@ fn run(args: Args) -> Result<()> {
             "handshake complete"
         );
         summary.seconds.startup = started.elapsed().as_secs_f64();
-        let result = scheme::run(&scene, &mut link, &mut logs, &mut summary);
+        let result = scheme::run(&scene, &mut link, &mut logs, &mut summary, &checkpoints);
         if let Err(e) = &result {
             // Tell the participants why we stop (unless they told us).
             if !matches!(e, RunError::Exchange(_)) {

@@ -45,12 +45,15 @@ pub struct Logs {
     iterations: csv::Writer<File>,
 }
 
-fn create(path: &Path) -> std::io::Result<csv::Writer<File>> {
-    File::create(path)
-        .map(csv::Writer::from_writer)
-        .map_err(|e| {
-            std::io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display()))
-        })
+fn create(path: &Path, append: bool) -> std::io::Result<csv::Writer<File>> {
+    let file = if append {
+        std::fs::OpenOptions::new().append(true).open(path)
+    } else {
+        File::create(path)
+    };
+    file.map(csv::Writer::from_writer).map_err(|e| {
+        std::io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display()))
+    })
 }
 
 /// A row of formatted values.
@@ -63,19 +66,38 @@ fn write<I: IntoIterator<Item = String>>(
 
 impl Logs {
     pub fn create(directory: &Path) -> std::io::Result<Logs> {
+        Self::open(directory, None)
+    }
+
+    /// New files, or with `restart = Some(n)` the files of the run being resumed, cut back to
+    /// the rows of steps 1..=n and then appended to.
+    pub fn open(directory: &Path, restart: Option<u64>) -> std::io::Result<Logs> {
         std::fs::create_dir_all(directory).map_err(|e| {
             std::io::Error::new(
                 e.kind(),
                 format!("cannot create {}: {e}", directory.display()),
             )
         })?;
-        let mut steps = create(&directory.join("coupling.csv"))?;
-        let mut iterations = create(&directory.join("iterations.csv"))?;
-        write(&mut steps, STEP_COLUMNS.split(',').map(String::from))?;
-        write(
-            &mut iterations,
-            ITERATION_COLUMNS.split(',').map(String::from),
-        )?;
+        let (steps_path, iterations_path) = (
+            directory.join("coupling.csv"),
+            directory.join("iterations.csv"),
+        );
+        if let Some(n) = restart {
+            let up_to_n = |fields: &[&str]| fields[0].parse::<u64>().is_ok_and(|s| s <= n);
+            for path in [&steps_path, &iterations_path] {
+                protocol::checkpoint::truncate_csv(path, up_to_n).map_err(std::io::Error::other)?;
+            }
+        }
+        let append = restart.is_some();
+        let mut steps = create(&steps_path, append)?;
+        let mut iterations = create(&iterations_path, append)?;
+        if !append {
+            write(&mut steps, STEP_COLUMNS.split(',').map(String::from))?;
+            write(
+                &mut iterations,
+                ITERATION_COLUMNS.split(',').map(String::from),
+            )?;
+        }
         Ok(Logs { steps, iterations })
     }
 
@@ -161,6 +183,11 @@ pub struct Summary {
     /// The same less the compute time the two solvers report: transfer, wake-ups, waiting.
     pub ipc_microseconds_per_iteration: f64,
     pub seconds: Seconds,
+    /// The checkpoint step this process resumed after (`--restart`): step and iteration
+    /// counts and the solvers' seconds cover the whole run, the wall, IPC and per-iteration
+    /// figures this process only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub restarted_after_step: Option<u64>,
 }
 
 impl Summary {

@@ -9,6 +9,7 @@ use protocol::scene::Scene;
 use protocol::scene::coupling::{Coupling, OnMaxIterations, Scheme};
 use protocol::{CouplerLink, DriverError, Status, StepInfo};
 use std::fmt;
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 /// Why a coupled run stopped early.
@@ -33,6 +34,8 @@ pub enum RunError {
     Exchange(DriverError),
     /// Output could not be written.
     Output(std::io::Error),
+    /// A checkpoint could not be written or read.
+    Checkpoint(String),
 }
 
 impl fmt::Display for RunError {
@@ -59,6 +62,7 @@ impl fmt::Display for RunError {
             ),
             RunError::Exchange(e) => write!(f, "{e}"),
             RunError::Output(e) => write!(f, "output: {e}"),
+            RunError::Checkpoint(e) => write!(f, "{e}"),
         }
     }
 }
@@ -97,6 +101,11 @@ struct Loop {
     /// Solver compute time inside the Iterate exchanges (s).
     iterate_compute: f64,
     coupler_seconds: f64,
+    /// Iterations computed by this process (a restarted run's totals include earlier ones).
+    iterations_here: u64,
+    /// Solver seconds of the steps before a restart (in the summary totals, not in the
+    /// exchange times of this process).
+    restored_compute: f64,
 }
 
 impl Loop {
@@ -135,6 +144,7 @@ impl Loop {
             self.tilde.copy_from_slice(reply.payload());
             drop(reply);
             row.iterations += 1;
+            self.iterations_here += 1;
             row.fluid_seconds += times.fluid;
             row.structure_seconds += times.structure;
             self.exchange_wall += times.wall;
@@ -238,13 +248,96 @@ impl Loop {
     }
 }
 
+/// Checkpoints of a run: where they go, how often, and the one a restart resumes from.
+#[derive(Debug, Clone, Default)]
+pub struct Checkpointing {
+    pub out: PathBuf,
+    /// `output.checkpoint_every` (0: none).
+    pub every: u64,
+    /// `--restart DIR`.
+    pub restart: Option<PathBuf>,
+}
+
+/// What the coupler carries from one step to the next: the predictor, the accelerator's
+/// state, and the totals of the summary.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+struct CouplerState {
+    accelerator: String,
+    accelerator_state: Vec<u8>,
+    predictor: Vec<f64>,
+    converged_steps: u64,
+    iterations_total: u64,
+    iterations_max: u32,
+    fluid_seconds: f64,
+    structure_seconds: f64,
+}
+
+const ROLE: &str = "coupler";
+
+impl Loop {
+    fn save(&self, summary: &Summary) -> CouplerState {
+        CouplerState {
+            accelerator: self.accelerator.name().to_string(),
+            accelerator_state: self.accelerator.save_state(),
+            predictor: self.predictor.clone(),
+            converged_steps: summary.converged_steps,
+            iterations_total: summary.iterations_total,
+            iterations_max: summary.iterations_max,
+            fluid_seconds: summary.seconds.fluid,
+            structure_seconds: summary.seconds.structure,
+        }
+    }
+
+    /// Restores the state of a checkpoint; returns its step.
+    fn restore(&mut self, dir: &std::path::Path, summary: &mut Summary) -> Result<u64, RunError> {
+        let (step, time, saved): (u64, f64, CouplerState) =
+            protocol::checkpoint::read(dir, ROLE)
+                .map_err(|e| RunError::Checkpoint(e.to_string()))?;
+        let refuse = |what: String| {
+            RunError::Checkpoint(format!(
+                "checkpoint {}: {what}; restart with the scene of the run that wrote it",
+                dir.display()
+            ))
+        };
+        if saved.accelerator != self.accelerator.name() {
+            return Err(refuse(format!(
+                "written with accelerator `{}`, the scene asks for `{}`",
+                saved.accelerator,
+                self.accelerator.name()
+            )));
+        }
+        if saved.predictor.len() != self.predictor.len() {
+            return Err(refuse(format!(
+                "holds {} interface values, the handshake {}",
+                saved.predictor.len(),
+                self.predictor.len()
+            )));
+        }
+        self.accelerator
+            .restore_state(&saved.accelerator_state)
+            .map_err(refuse)?;
+        self.predictor = saved.predictor;
+        summary.steps = step;
+        summary.simulated_seconds = time;
+        summary.converged_steps = saved.converged_steps;
+        summary.iterations_total = saved.iterations_total;
+        summary.iterations_max = saved.iterations_max;
+        summary.seconds.fluid = saved.fluid_seconds;
+        summary.seconds.structure = saved.structure_seconds;
+        summary.restarted_after_step = Some(step);
+        self.restored_compute = saved.fluid_seconds + saved.structure_seconds;
+        Ok(step)
+    }
+}
+
 /// Runs all steps of `scene` over `link` (after the handshake), logging into `logs` and
-/// accumulating into `summary`.
+/// accumulating into `summary`; writes and resumes checkpoints as `checkpoints` says.
 pub fn run(
     scene: &Scene,
     link: &mut CouplerLink,
     logs: &mut Logs,
     summary: &mut Summary,
+    checkpoints: &Checkpointing,
 ) -> Result<(), RunError> {
     let coupling = scene.coupling().cloned().unwrap_or_default();
     let accelerator = accelerator::build(&coupling.accelerator);
@@ -285,6 +378,8 @@ pub fn run(
         iterate_wall: 0.0,
         iterate_compute: 0.0,
         coupler_seconds: 0.0,
+        iterations_here: 0,
+        restored_compute: 0.0,
     };
 
     let steps = scene.time.steps();
@@ -292,7 +387,18 @@ pub fn run(
     let started = Instant::now();
     let mut last_progress = Instant::now();
     let result = (|| {
-        for step in 1..=steps {
+        let first = match &checkpoints.restart {
+            Some(dir) => {
+                let step = state.restore(dir, summary)?;
+                tracing::info!(
+                    "resuming after step {step} from the checkpoint {}",
+                    dir.display()
+                );
+                step + 1
+            }
+            None => 1,
+        };
+        for step in first..=steps {
             let row = state.advance(link, logs, step)?;
             let logged = Instant::now();
             logs.step(&row)?;
@@ -303,10 +409,21 @@ pub fn run(
             summary.seconds.fluid += row.fluid_seconds;
             summary.seconds.structure += row.structure_seconds;
             summary.simulated_seconds = row.time;
+            if protocol::checkpoint::due(checkpoints.every, step) {
+                // The participants wrote theirs before they answered the AcceptStep: this
+                // file completes the checkpoint.
+                let dir = protocol::checkpoint::directory(&checkpoints.out, step);
+                protocol::checkpoint::write(&dir, ROLE, step, row.time, &state.save(summary))
+                    .map_err(|e| RunError::Checkpoint(e.to_string()))?;
+                protocol::checkpoint::prune(
+                    &checkpoints.out,
+                    step.saturating_sub(checkpoints.every),
+                );
+            }
             if last_progress.elapsed() >= progress {
                 last_progress = Instant::now();
                 let elapsed = started.elapsed().as_secs_f64();
-                let left = elapsed / step as f64 * (steps - step) as f64;
+                let left = elapsed / (step + 1 - first) as f64 * (steps - step) as f64;
                 tracing::info!(
                     "step {step}/{steps}, t = {:.4} s, {:.2} iterations/step, {elapsed:.0} s elapsed, about {left:.0} s left",
                     row.time,
@@ -326,10 +443,12 @@ pub fn run(
     })();
     summary.omega_clamped = state.accelerator.clamped();
     summary.seconds.coupler = state.coupler_seconds;
-    summary.seconds.ipc_wait =
-        (state.exchange_wall - summary.seconds.fluid - summary.seconds.structure).max(0.0);
-    if summary.iterations_total > 0 {
-        let n = summary.iterations_total as f64;
+    summary.seconds.ipc_wait = (state.exchange_wall + state.restored_compute
+        - summary.seconds.fluid
+        - summary.seconds.structure)
+        .max(0.0);
+    if state.iterations_here > 0 {
+        let n = state.iterations_here as f64;
         summary.microseconds_per_iteration = 1e6 * state.iterate_wall / n;
         summary.ipc_microseconds_per_iteration =
             1e6 * (state.iterate_wall - state.iterate_compute).max(0.0) / n;
@@ -343,6 +462,6 @@ pub fn status_of(error: &RunError) -> Status {
         RunError::NotConverged { .. } => Status::NotConverged,
         RunError::Diverged { .. } => Status::Diverged,
         RunError::Exchange(e) => e.status(),
-        RunError::Output(_) => Status::SolverError,
+        RunError::Output(_) | RunError::Checkpoint(_) => Status::SolverError,
     }
 }

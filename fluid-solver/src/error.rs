@@ -58,6 +58,9 @@ pub enum FluidError {
     /// A call came in the wrong order (e.g. `accept` before any `iterate` of the step).
     #[error("protocol order: {0}")]
     Order(String),
+    /// A checkpoint could not be written or does not fit the run resumed from it.
+    #[error("{0}")]
+    Checkpoint(String),
     /// Writing an output file failed.
     #[error("writing {path}: {source}")]
     Io {

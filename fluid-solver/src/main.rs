@@ -51,6 +51,9 @@ fn run_dimension<const D: usize>(args: &Args, scene: Scene) -> Result<()> {
         .to_string();
     let options = ConnectOptions::for_scene(run_id, &scene);
     let mut participant = FluidParticipant::<D>::new(scene, out);
+    if let Some(dir) = &args.common.restart {
+        participant = participant.restart_from(dir.clone());
+    }
     let stats = drive_fluid(&options, &mut participant)
         .map_err(|e| anyhow::anyhow!("{e}"))
         .context("coupled run")?;

@@ -47,6 +47,16 @@ impl OutputWriter {
         })
     }
 
+    /// (time, file) of the field frames written so far, as `fluid.pvd` lists them.
+    pub fn frames(&self) -> &[(f64, String)] {
+        &self.frames
+    }
+
+    /// Continues the frame list of a run resumed from a checkpoint.
+    pub fn restore_frames(&mut self, frames: Vec<(f64, String)>) {
+        self.frames = frames;
+    }
+
     /// Writes the fields if `step` is a multiple of the cadence (step 0 included).
     pub fn maybe_write_fields<const D: usize>(
         &mut self,

@@ -23,7 +23,14 @@ pub struct FluidParticipant<const D: usize> {
     /// The solver, built at `initialize`.
     pub solver: Option<FluidSolver<D>>,
     output: Option<OutputWriter>,
+    /// The checkpoint directory a restart resumes from.
+    restart: Option<PathBuf>,
 }
+
+const ROLE: &str = "fluid";
+
+/// The field frames written so far: (time, file).
+type Frames = Vec<(f64, String)>;
 
 impl<const D: usize> FluidParticipant<D> {
     /// A participant for `scene` writing into `directory`.
@@ -33,7 +40,68 @@ impl<const D: usize> FluidParticipant<D> {
             directory,
             solver: None,
             output: None,
+            restart: None,
         }
+    }
+
+    /// Resumes from the checkpoint directory `dir` (`…/checkpoints/step-<n>`) once the
+    /// handshake has checked the structure's declaration against the scene.
+    pub fn restart_from(mut self, dir: PathBuf) -> Self {
+        self.restart = Some(dir);
+        self
+    }
+
+    /// Replaces the freshly built `solver` by the checkpoint's, after checking that both
+    /// hold the same particle set.
+    fn restore(
+        &self,
+        dir: &std::path::Path,
+        built: &FluidSolver<D>,
+    ) -> Result<(FluidSolver<D>, Frames), FluidError> {
+        let (_, _, (solver, frames)): (u64, f64, (FluidSolver<D>, Frames)) =
+            protocol::checkpoint::read(dir, ROLE)
+                .map_err(|e| FluidError::Checkpoint(format!("--restart: {e}")))?;
+        let counts = |s: &FluidSolver<D>| {
+            (
+                s.particles.fluid_count,
+                s.particles.wall_count,
+                s.particles.fictitious_count(),
+            )
+        };
+        if counts(&solver) != counts(built) {
+            return Err(FluidError::Checkpoint(format!(
+                "--restart {}: the checkpoint holds (fluid, wall, fictitious) particles {:?}, \
+                 the scene and the declaration {:?}; restart with the scene of the run that \
+                 wrote it",
+                dir.display(),
+                counts(&solver),
+                counts(built)
+            )));
+        }
+        Ok((solver, frames))
+    }
+
+    /// At a checkpoint step: writes the solver and the frame list.
+    fn checkpoint_if_due(&mut self) -> Result<(), FluidError> {
+        let every = self.scene.output.checkpoint_every;
+        let (Some(solver), Some(output)) = (self.solver.as_mut(), self.output.as_mut()) else {
+            return Ok(());
+        };
+        if !protocol::checkpoint::due(every, solver.step) {
+            return Ok(());
+        }
+        solver.forget_preconditioner();
+        output.flush()?;
+        let dir = protocol::checkpoint::directory(&self.directory, solver.step);
+        protocol::checkpoint::write(
+            &dir,
+            ROLE,
+            solver.step,
+            solver.time,
+            &(&*solver, output.frames()),
+        )
+        .map_err(|e| FluidError::Checkpoint(e.to_string()))?;
+        Ok(())
     }
 
     fn solver(&mut self) -> Result<&mut FluidSolver<D>, FluidError> {
@@ -59,7 +127,22 @@ impl<const D: usize> FluidHandler for FluidParticipant<D> {
             .unwrap_or_default();
         let mut output =
             OutputWriter::new(&self.directory, self.scene.output.fields_every, probes)?;
-        output.maybe_write_fields(&solver)?;
+        let solver = match &self.restart {
+            Some(dir) => {
+                let (restored, frames) = self.restore(dir, &solver)?;
+                output.restore_frames(frames);
+                tracing::info!(
+                    step = restored.step,
+                    "resuming from the checkpoint {}",
+                    dir.display()
+                );
+                restored
+            }
+            None => {
+                output.maybe_write_fields(&solver)?;
+                solver
+            }
+        };
         self.solver = Some(solver);
         self.output = Some(output);
         Ok(())
@@ -90,6 +173,7 @@ impl<const D: usize> FluidHandler for FluidParticipant<D> {
         if let Some(output) = self.output.as_mut() {
             output.maybe_write_fields(solver)?;
         }
+        self.checkpoint_if_due()?;
         Ok(())
     }
 

@@ -19,6 +19,10 @@ pub struct CommonArgs {
     /// Run id shared by the three processes of one run; names the shared-memory services.
     #[arg(long, value_name = "ID", env = "FSI_RUN_ID")]
     pub run_id: Option<String>,
+    /// Resume from the checkpoint directory DIR (`OUT/checkpoints/step-<n>`) instead of the
+    /// scene's initial state; outputs after step n are cut off and then appended to.
+    #[arg(long, value_name = "DIR")]
+    pub restart: Option<PathBuf>,
 }
 
 impl CommonArgs {

@@ -8,10 +8,12 @@
 //!   [`FluidHandler`] or a [`StructureHandler`] ([`drive_fluid`], [`drive_structure`]).
 //! * [`driver`]: the coupler's side ([`CouplerLink`]) and the shared checks.
 //! * [`cli`]: options and logging shared by the executables.
+//! * [`checkpoint`]: the checkpoint files of a run and the cutting back of its CSV outputs.
 //!
 //! Units are SI throughout (m, kg, s, N, Pa). In 2D, extensive quantities (forces,
 //! volumes, masses) are per unit depth of 1 m.
 
+pub mod checkpoint;
 pub mod cli;
 pub mod driver;
 pub mod handler;

@@ -230,6 +230,47 @@ fn dead_nodes_of_run(run_id: &str) -> Vec<String> {
     dead
 }
 
+/// Removes the stale resources (shared memory, node files) of the dead nodes of run
+/// `run_id`, as a launcher does after its processes have exited: a process killed after its
+/// peers had left has nobody to clean up after it. A dead node without a name (a process
+/// killed while iceoryx2 was creating its node) cannot be told apart by run and is removed
+/// too: dead is dead. Returns the names removed and those that could not be (e.g. missing
+/// permissions).
+pub fn remove_stale_nodes_of_run(run_id: &str) -> (Vec<String>, Vec<String>) {
+    use iceoryx2::node::NodeView;
+    quiet_iceoryx();
+    let prefix = format!("fsi-{run_id}-");
+    let mut dead = Vec::new();
+    let _ = Node::<Ipc>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            let name = view
+                .details()
+                .as_ref()
+                .map(|d| d.name().as_str().to_string());
+            match name {
+                Some(name)
+                    if name
+                        .strip_prefix(&prefix)
+                        .is_some_and(|role| Role::ALL.iter().any(|r| r.name() == role)) =>
+                {
+                    dead.push((name, view))
+                }
+                Some(_) => {}
+                None => dead.push(("a node killed while it was created".to_string(), view)),
+            }
+        }
+        CallbackProgression::Continue
+    });
+    let (mut removed, mut failed) = (Vec::new(), Vec::new());
+    for (name, view) in dead {
+        match view.try_remove_stale_resources() {
+            Ok(()) => removed.push(name),
+            Err(_) => failed.push(name),
+        }
+    }
+    (removed, failed)
+}
+
 /// Silences iceoryx2's own logging below errors ("no config file loaded" and the like).
 fn quiet_iceoryx() {
     static ONCE: std::sync::Once = std::sync::Once::new();
@@ -344,7 +385,14 @@ impl Endpoint {
             version: PROTOCOL_VERSION,
             ignore: |_, _| false,
         };
-        endpoint.wait_for_peers()?;
+        if let Err(e) = endpoint.wait_for_peers() {
+            // A peer that did come learns why the run does not start (instead of seeing this
+            // process vanish); one that was already aborted has nothing to learn.
+            if !matches!(e, TransportError::Aborted { .. }) {
+                endpoint.abort(e.status(), &e.to_string());
+            }
+            return Err(e);
+        }
         Ok(endpoint)
     }
 

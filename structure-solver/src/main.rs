@@ -62,7 +62,18 @@ fn run_dimension<const D: usize>(args: &Args, scene: &Scene) -> Result<()> {
         return Ok(());
     }
     let out = args.common.output_directory(scene);
-    solver.write_outputs_to(&out)?;
+    match &args.common.restart {
+        Some(dir) => {
+            solver.restart_from(dir, &out)?;
+            tracing::info!(
+                step = solver.accepted().0,
+                "resuming from the checkpoint {}",
+                dir.display()
+            );
+        }
+        None => solver.write_outputs_to(&out)?,
+    }
+    solver.checkpoint_every(scene.output.checkpoint_every);
     if args.standalone {
         let started = std::time::Instant::now();
         let steps = scene.time.steps();

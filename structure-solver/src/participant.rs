@@ -52,7 +52,20 @@ pub enum StaticLoad {
 struct Output {
     directory: PathBuf,
     probes: csv::Writer<File>,
+    /// `output.checkpoint_every` (0: none).
+    checkpoint_every: u64,
 }
+
+/// What a checkpoint holds: the accepted state and the run's counters (the model, the
+/// particles and the factorised matrices are rebuilt from the scene).
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+struct Saved {
+    state: State,
+    iterations: u64,
+    newton_iterations: u64,
+}
+
+const ROLE: &str = "structure";
 
 /// The structure participant for dimension `D`.
 #[derive(Debug)]
@@ -136,29 +149,100 @@ impl<const D: usize> StructureSolver<D> {
     /// Writes `probes.csv` (and at [`StructureSolver::finish_outputs`] the summary) into
     /// `directory`, created if needed.
     pub fn write_outputs_to(&mut self, directory: &Path) -> Result<(), StructureError> {
+        self.open_outputs(directory, false)
+    }
+
+    /// Checkpoints every `every` steps into `directory/checkpoints/` (0: none).
+    pub fn checkpoint_every(&mut self, every: u64) {
+        if let Some(output) = &mut self.output {
+            output.checkpoint_every = every;
+        }
+    }
+
+    fn open_outputs(&mut self, directory: &Path, append: bool) -> Result<(), StructureError> {
         let io = |source| StructureError::Io {
             path: directory.to_path_buf(),
             source,
         };
         std::fs::create_dir_all(directory).map_err(io)?;
         let path = directory.join("probes.csv");
-        let file = File::create(&path).map_err(|source| StructureError::Io {
+        let file = if append {
+            std::fs::OpenOptions::new().append(true).open(&path)
+        } else {
+            File::create(&path)
+        }
+        .map_err(|source| StructureError::Io {
             path: path.clone(),
             source,
         })?;
         let mut probes = csv::Writer::from_writer(file);
-        let header =
-            std::iter::once("time").chain(self.model.probes.iter().map(|p| p.name.as_str()));
-        probes
-            .write_record(header)
-            .map_err(|e| StructureError::Io {
-                path,
-                source: e.into(),
-            })?;
+        if !append {
+            let header =
+                std::iter::once("time").chain(self.model.probes.iter().map(|p| p.name.as_str()));
+            probes
+                .write_record(header)
+                .map_err(|e| StructureError::Io {
+                    path,
+                    source: e.into(),
+                })?;
+        }
         self.output = Some(Output {
             directory: directory.to_path_buf(),
             probes,
+            checkpoint_every: 0,
         });
+        Ok(())
+    }
+
+    /// Resumes from the checkpoint directory `dir` (`…/checkpoints/step-<n>`): the accepted
+    /// state of step n; `probes.csv` in `directory` is cut back to n rows and appended to.
+    pub fn restart_from(&mut self, dir: &Path, directory: &Path) -> Result<(), StructureError> {
+        let bad = |message: String| StructureError::Input {
+            key: "--restart".into(),
+            message,
+        };
+        let (step, _, saved): (u64, f64, Saved) =
+            protocol::checkpoint::read(dir, ROLE).map_err(|e| bad(e.to_string()))?;
+        if saved.state.displacement.len() != self.model.dofs() {
+            return Err(bad(format!(
+                "the checkpoint holds {} degrees of freedom, the scene's model {}",
+                saved.state.displacement.len(),
+                self.model.dofs()
+            )));
+        }
+        protocol::checkpoint::truncate_rows(&directory.join("probes.csv"), step)
+            .map_err(|e| bad(e.to_string()))?;
+        self.open_outputs(directory, true)?;
+        self.trial = saved.state.clone();
+        self.state = saved.state;
+        self.trial_step = None;
+        self.iterations = saved.iterations;
+        self.newton_iterations = saved.newton_iterations;
+        Ok(())
+    }
+
+    /// Writes the checkpoint of the accepted step if it is due; the probe rows up to it are
+    /// flushed first, so that a restart finds all of them on disk.
+    fn checkpoint_if_due(&mut self) -> Result<(), StructureError> {
+        let Some(output) = &mut self.output else {
+            return Ok(());
+        };
+        let step = self.state.step;
+        if !protocol::checkpoint::due(output.checkpoint_every, step) {
+            return Ok(());
+        }
+        output.probes.flush().map_err(|source| StructureError::Io {
+            path: output.directory.join("probes.csv"),
+            source,
+        })?;
+        let dir = protocol::checkpoint::directory(&output.directory, step);
+        let saved = Saved {
+            state: self.state.clone(),
+            iterations: self.iterations,
+            newton_iterations: self.newton_iterations,
+        };
+        protocol::checkpoint::write(&dir, ROLE, step, self.state.time, &saved)
+            .map_err(|e| StructureError::Backend(e.to_string()))?;
         Ok(())
     }
 
@@ -251,16 +335,22 @@ impl<const D: usize> StructureSolver<D> {
                     path: output.directory.join("probes.csv"),
                     source: e.into(),
                 })?;
+            // On disk every step, so that a run that dies keeps every accepted row.
+            output.probes.flush().map_err(|source| StructureError::Io {
+                path: output.directory.join("probes.csv"),
+                source,
+            })?;
         }
+        self.checkpoint_if_due()?;
         self.seconds.output += elapsed(start);
         Ok(())
     }
 
     /// Structure-only run: `steps` steps of `dt` under the applied loads.
+    /// After a restart the run goes on from the accepted step.
     pub fn run_standalone(&mut self, steps: u64, dt: f64) -> Result<(), StructureError> {
-        for n in 1..=steps {
-            let step = self.state.step + 1;
-            self.solve(step, n as f64 * dt, dt, None)?;
+        for step in self.state.step + 1..=steps {
+            self.solve(step, step as f64 * dt, dt, None)?;
             self.accept_step(step)?;
         }
         Ok(())

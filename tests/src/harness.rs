@@ -84,6 +84,95 @@ impl Outcome {
     }
 }
 
+/// A test that panics must not leave its processes running: a process still alive when its
+/// `Process` is dropped is killed.
+impl Drop for Process {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// A `scripts/run` started by a test: stopped with SIGTERM (which stops its participants)
+/// if it still runs when the test ends, then killed.
+#[derive(Debug)]
+pub struct ScriptGuard(pub Child);
+
+impl Drop for ScriptGuard {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = Command::new("kill")
+                .args(["-TERM", &self.0.id().to_string()])
+                .status();
+            let deadline = Instant::now() + Duration::from_secs(8);
+            while Instant::now() < deadline && matches!(self.0.try_wait(), Ok(None)) {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+/// The three real processes (coupler, fluid-solver, structure-solver) of `scene` resolved
+/// with `sets`, started under a fresh run id; returns (run id, output directory, processes).
+pub fn start_real_run(tag: &str, scene: &Path, sets: &[String]) -> (String, PathBuf, Vec<Process>) {
+    start_real_roles(tag, scene, sets, &["coupler", "fluid", "structure"])
+}
+
+/// As [`start_real_run`], but only the processes of `roles` (in that order).
+pub fn start_real_roles(
+    tag: &str,
+    scene: &Path,
+    sets: &[String],
+    roles: &[&str],
+) -> (String, PathBuf, Vec<Process>) {
+    let run_id = unique_run_id(tag);
+    let out = output_dir(&run_id);
+    let resolved = resolve_scene(scene, sets, &out);
+    let args = process_args(&resolved, &run_id, &out);
+    let processes = roles
+        .iter()
+        .map(|role| {
+            let program = match *role {
+                "coupler" => bin("coupler"),
+                "fluid" => bin("fluid-solver"),
+                _ => bin("structure-solver"),
+            };
+            spawn(role, &program, &args, &out)
+        })
+        .collect();
+    (run_id, out, processes)
+}
+
+/// The options every process of a run takes: `--scene SCENE --run-id ID --out OUT`.
+pub fn process_args(scene: &Path, run_id: &str, out: &Path) -> Vec<String> {
+    vec![
+        "--scene".to_string(),
+        scene.display().to_string(),
+        "--run-id".into(),
+        run_id.to_string(),
+        "--out".into(),
+        out.display().to_string(),
+    ]
+}
+
+/// Sends `signal` (e.g. `-KILL`) to a process.
+pub fn signal(process: &Process, signal: &str) {
+    let status = Command::new("kill")
+        .args([signal, &process.child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(
+        status.success(),
+        "kill {signal} {} ({})",
+        process.child.id(),
+        process.name
+    );
+}
+
 /// Starts `program args…` with stdout and stderr in `<dir>/<name>.log`.
 pub fn spawn(name: &str, program: &Path, args: &[String], dir: &Path) -> Process {
     let log = dir.join(format!("{name}.log"));
@@ -218,6 +307,32 @@ pub fn assert_no_stale_resources(run_id: &str, before: &[String]) {
         }
         if Instant::now() > deadline {
             panic!("stale iceoryx2 resources of run {run_id}: nodes {nodes:?}, files {new:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// As [`assert_no_stale_resources`], but files under iceoryx2's node directory are allowed
+/// once no named node of the run is left: a process killed while iceoryx2 was creating its
+/// node leaves empty marker files of a node without a name that iceoryx2 0.10 can neither
+/// attribute to a run nor remove (no shared memory: `/dev/shm` must still be clean). Returns
+/// how many such files were left.
+pub fn assert_no_stale_shared_memory(run_id: &str, before: &[String]) -> usize {
+    let deadline = Instant::now() + Duration::from_secs(3);
+    loop {
+        let nodes = nodes_of_run(run_id);
+        let new: Vec<_> = shm_entries()
+            .into_iter()
+            .filter(|e| !before.contains(e))
+            .collect();
+        let (markers, shared): (Vec<_>, Vec<_>) = new
+            .into_iter()
+            .partition(|e| e.starts_with("/tmp/iceoryx2/nodes/"));
+        if nodes.is_empty() && shared.is_empty() {
+            return markers.len();
+        }
+        if Instant::now() > deadline {
+            panic!("stale iceoryx2 resources of run {run_id}: nodes {nodes:?}, files {shared:?}");
         }
         std::thread::sleep(Duration::from_millis(50));
     }
@@ -383,14 +498,7 @@ impl ModelRun {
     pub fn start_as(&self, run_id: String, suffix: &str) -> (String, PathBuf, Vec<Process>) {
         let out = output_dir(&format!("{run_id}{suffix}"));
         let scene = repo_root().join("tests/scenes/added-mass.toml");
-        let mut coupler_args = vec![
-            "--scene".to_string(),
-            scene.display().to_string(),
-            "--run-id".into(),
-            run_id.clone(),
-            "--out".into(),
-            out.display().to_string(),
-        ];
+        let mut coupler_args = process_args(&scene, &run_id, &out);
         for s in &self.scene {
             coupler_args.push("--set".into());
             coupler_args.push(s.clone());

@@ -29,8 +29,8 @@
 
 use fsi_tests::harness::{
     Outcome, Process, assert_no_stale_resources, assert_stopped_naming, bin, column, json_number,
-    output_dir, python, read_csv, repo_root, resolve_scene, serial, shm_entries, spawn,
-    unique_run_id, wait_all,
+    output_dir, process_args, python, read_csv, repo_root, resolve_scene, serial, shm_entries,
+    spawn, unique_run_id, wait_all,
 };
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -60,14 +60,7 @@ fn start(tag: &str, end: f64) -> (String, PathBuf, Vec<Process>) {
         &sets,
         &out,
     );
-    let args = vec![
-        "--scene".to_string(),
-        resolved.display().to_string(),
-        "--run-id".into(),
-        run_id.clone(),
-        "--out".into(),
-        out.display().to_string(),
-    ];
+    let args = process_args(&resolved, &run_id, &out);
     let mut fluid_args = vec![
         repo_root()
             .join("examples/python-fluid/added_mass_fluid.py")

@@ -6,8 +6,8 @@
 //! process exits non-zero within a few seconds, and nothing of the run is left behind.
 
 use fsi_tests::harness::{
-    Outcome, assert_no_stale_resources, bin, output_dir, python, repo_root, resolve_scene, serial,
-    shm_entries, spawn, unique_run_id, wait_all,
+    Outcome, assert_no_stale_resources, bin, output_dir, process_args, python, repo_root,
+    resolve_scene, serial, shm_entries, spawn, unique_run_id, wait_all,
 };
 use std::time::Duration;
 
@@ -31,14 +31,7 @@ fn refused(mode: &str) -> Vec<Outcome> {
         &sets,
         &out,
     );
-    let args = vec![
-        "--scene".to_string(),
-        scene.display().to_string(),
-        "--run-id".into(),
-        run_id.clone(),
-        "--out".into(),
-        out.display().to_string(),
-    ];
+    let args = process_args(&scene, &run_id, &out);
     let mut structure_args = vec![
         repo_root()
             .join("tests/python/faulty.py")

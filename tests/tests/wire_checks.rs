@@ -12,8 +12,8 @@
 //! Every process exits non-zero within 3 s of the fault and nothing of the run is left.
 
 use fsi_tests::harness::{
-    Outcome, assert_no_stale_resources, bin, output_dir, python, repo_root, resolve_scene, serial,
-    shm_entries, spawn, unique_run_id, wait_all,
+    Outcome, assert_no_stale_resources, bin, output_dir, process_args, python, repo_root,
+    resolve_scene, serial, shm_entries, spawn, unique_run_id, wait_all,
 };
 use std::time::Duration;
 
@@ -49,14 +49,7 @@ fn faulty_run(role: &str, fault: &str) -> Vec<Outcome> {
         &sets,
         &out,
     );
-    let args = vec![
-        "--scene".to_string(),
-        scene.display().to_string(),
-        "--run-id".into(),
-        run_id.clone(),
-        "--out".into(),
-        out.display().to_string(),
-    ];
+    let args = process_args(&scene, &run_id, &out);
     let mut faulty = vec![
         repo_root()
             .join("tests/python/faulty.py")

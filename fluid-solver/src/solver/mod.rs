@@ -107,8 +107,8 @@ pub struct FluidSolver<const D: usize> {
     /// The last accepted step's PPE solver, offered to the next step for reuse (lagged LU).
     #[serde(skip)]
     previous_solver: Option<PreparedSolver>,
-    /// The last `settings.pressure_recycled_solutions` PPE solutions, oldest first.
-    #[serde(skip)]
+    /// The last `settings.pressure_recycled_solutions` PPE solutions, oldest first (kept in
+    /// checkpoints: they seed the next step's first guesses).
     recent_solutions: std::collections::VecDeque<Vec<f64>>,
 }
 
@@ -130,6 +130,13 @@ impl<const D: usize> FluidSolver<D> {
             previous_solver: None,
             recent_solutions: std::collections::VecDeque::new(),
         }
+    }
+
+    /// At a checkpoint step: the next step factorises its PPE preconditioner afresh instead
+    /// of reusing the lagged one (which a checkpoint does not hold), so that a run restarted
+    /// from the checkpoint computes exactly what an uninterrupted run does.
+    pub fn forget_preconditioner(&mut self) {
+        self.previous_solver = None;
     }
 
     /// Gravity vector g (zero without the gravity stage).

@@ -193,6 +193,12 @@ pub struct Output {
     #[serde(default = "default_progress_seconds")]
     #[schemars(extend("exclusiveMinimum" = 0))]
     pub progress_seconds: f64,
+    /// Write a checkpoint of every process every this many steps into
+    /// `checkpoints/step-<n>/` of the output directory (the two newest are kept); 0 = never.
+    /// `scripts/run --restart DIR` resumes from the newest complete one. Default 0.
+    #[serde(default)]
+    #[schemars(range(min = 0))]
+    pub checkpoint_every: u64,
 }
 
 fn default_progress_seconds() -> f64 {
@@ -205,6 +211,7 @@ impl Default for Output {
             directory: None,
             fields_every: 0,
             progress_seconds: default_progress_seconds(),
+            checkpoint_every: 0,
         }
     }
 }
