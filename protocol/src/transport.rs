@@ -150,6 +150,66 @@ struct Peer {
     stash: VecDeque<Received>,
 }
 
+impl Peer {
+    /// The one place where messages are taken from a peer's subscriber: the next message
+    /// that has arrived, if any. An Abort marks the peer departed and aborted and comes back
+    /// as [`TransportError::Aborted`]; a Finish marks it departed.
+    fn next(&mut self) -> Result<Option<Received>, TransportError> {
+        let sample = self
+            .subscriber
+            .receive()
+            .map_err(|e| TransportError::Protocol {
+                detail: format!("receive from {}: {e:?}", self.role.name()),
+            })?;
+        let Some(sample) = sample else {
+            return Ok(None);
+        };
+        let header = *sample.user_header();
+        match header.command() {
+            Some(Command::Abort) => {
+                self.departed = true;
+                self.aborted = true;
+                Err(TransportError::Aborted {
+                    by: self.role,
+                    status: header.status(),
+                    text: header.text(),
+                })
+            }
+            Some(Command::Finish) => {
+                self.departed = true;
+                Ok(Some(sample))
+            }
+            _ => Ok(Some(sample)),
+        }
+    }
+
+    /// Keeps a message that arrived before it was wanted, unless `ignore` says the role
+    /// never reads it; more than [`STASH_LIMIT`] kept messages break the protocol.
+    fn keep(
+        &mut self,
+        sample: Received,
+        ignore: fn(Role, &Header) -> bool,
+    ) -> Result<(), TransportError> {
+        let header = *sample.user_header();
+        if ignore(self.role, &header) {
+            return Ok(());
+        }
+        if self.stash.len() >= STASH_LIMIT {
+            return Err(TransportError::Protocol {
+                detail: format!(
+                    "more than {STASH_LIMIT} unexpected messages from {} (last: command {}, step {}, iteration {})",
+                    self.role.name(),
+                    header.command,
+                    header.step,
+                    header.iteration
+                ),
+            });
+        }
+        self.stash.push_back(sample);
+        Ok(())
+    }
+}
+
 /// The transport of one process.
 pub struct Endpoint {
     role: Role,
@@ -474,12 +534,8 @@ impl Endpoint {
         while start.elapsed() < max {
             let mut present = false;
             for peer in self.peers.iter_mut().filter(|p| peers.contains(&p.role)) {
-                while let Ok(Some(sample)) = peer.subscriber.receive() {
-                    if sample.user_header().command() == Some(Command::Abort) {
-                        peer.departed = true;
-                        peer.aborted = true;
-                    }
-                }
+                // Everything is read and dropped; an Abort (an error here) marks the peer.
+                while let Ok(Some(_)) = peer.next() {}
                 present |= !peer.aborted && peer.data.dynamic_config().number_of_publishers() > 0;
             }
             if !present {
@@ -494,21 +550,18 @@ impl Endpoint {
     }
 
     /// Reads what has already arrived: an Abort becomes an error, other messages are kept.
+    /// During the start-up barrier a peer's ports may come and go (it may die while it
+    /// creates them): a failed read or a full stash is left to the barrier's own checks,
+    /// only an Abort ends the wait.
     fn take_early_messages(&mut self) -> Result<(), TransportError> {
         for peer in &mut self.peers {
-            while let Ok(Some(sample)) = peer.subscriber.receive() {
-                let header = *sample.user_header();
-                if header.command() == Some(Command::Abort) {
-                    peer.departed = true;
-                    peer.aborted = true;
-                    return Err(TransportError::Aborted {
-                        by: peer.role,
-                        status: header.status(),
-                        text: header.text(),
-                    });
-                }
-                if peer.stash.len() < STASH_LIMIT {
-                    peer.stash.push_back(sample);
+            loop {
+                match peer.next() {
+                    Ok(Some(sample)) => {
+                        let _ = peer.keep(sample, self.ignore);
+                    }
+                    Err(e @ TransportError::Aborted { .. }) => return Err(e),
+                    Ok(None) | Err(_) => break,
                 }
             }
         }
@@ -628,44 +681,11 @@ impl Endpoint {
         let mut lost: Option<TransportError> = None;
         loop {
             for peer in &mut self.peers {
-                loop {
-                    let sample =
-                        peer.subscriber
-                            .receive()
-                            .map_err(|e| TransportError::Protocol {
-                                detail: format!("receive from {}: {e:?}", peer.role.name()),
-                            })?;
-                    let Some(sample) = sample else { break };
-                    let header = *sample.user_header();
-                    if header.command() == Some(Command::Abort) {
-                        peer.departed = true;
-                        peer.aborted = true;
-                        return Err(TransportError::Aborted {
-                            by: peer.role,
-                            status: header.status(),
-                            text: header.text(),
-                        });
-                    }
-                    if header.command() == Some(Command::Finish) {
-                        peer.departed = true;
-                    }
-                    if accept(peer.role, &header) {
+                while let Some(sample) = peer.next()? {
+                    if accept(peer.role, sample.user_header()) {
                         return Ok((peer.role, sample));
                     }
-                    if !(self.ignore)(peer.role, &header) {
-                        if peer.stash.len() >= STASH_LIMIT {
-                            return Err(TransportError::Protocol {
-                                detail: format!(
-                                    "more than {STASH_LIMIT} unexpected messages from {} (last: command {}, step {}, iteration {})",
-                                    peer.role.name(),
-                                    header.command,
-                                    header.step,
-                                    header.iteration
-                                ),
-                            });
-                        }
-                        peer.stash.push_back(sample);
-                    }
+                    peer.keep(sample, self.ignore)?;
                 }
             }
             if let Some(error) = lost {

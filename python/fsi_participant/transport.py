@@ -109,7 +109,16 @@ class Endpoint:
         except Exception:
             self.close()
             raise
-        self._wait_for_peers(float(startup_timeout))
+        try:
+            self._wait_for_peers(float(startup_timeout))
+        except Failure as e:
+            # The peers that did come learn why the run does not start.
+            self.abort(e.status, str(e))
+            self.close()
+            raise
+        except BaseException:
+            self.close()
+            raise
 
     # -- set-up and leaving -------------------------------------------------------------------
     def _name(self, role, kind):

@@ -83,13 +83,26 @@ fn a_non_finite_velocity_stops_the_run_naming_step_and_iteration() {
     assert_eq!(run.steps().len(), 2);
 }
 
-/// Starts a long run, kills `victim` after 1 s with `signal`, and checks the other two.
+/// Waits until the run in `out` has logged `rows` steps (panics after 30 s).
+fn wait_for_steps(out: &std::path::Path, rows: usize) {
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while fsi_tests::harness::csv_rows_so_far(&out.join("coupling.csv")) < rows {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the run did not reach step {rows}"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Starts a long run, sends `signal` to `victim` once 50 steps are logged, and checks the
+/// other two.
 fn kill_one(victim: &str, signal: &str) {
     let _guard = serial();
     let before = shm_entries();
     let (run_id, out, mut processes) =
         ModelRun::new(&["time.end=1000.0"]).start(&format!("kill-{victim}"));
-    std::thread::sleep(Duration::from_millis(1000));
+    wait_for_steps(&out, 50);
     let index = processes
         .iter()
         .position(|p| p.name == victim)
@@ -128,7 +141,7 @@ fn a_hung_participant_is_reported_after_the_reply_timeout() {
     let before = shm_entries();
     let (run_id, out, mut processes) =
         ModelRun::new(&["time.end=1000.0", "coupling.timeouts.reply=2.0"]).start("hang-fluid");
-    std::thread::sleep(Duration::from_millis(1000));
+    wait_for_steps(&out, 50);
     let index = processes
         .iter()
         .position(|p| p.name == "fluid")
@@ -194,11 +207,21 @@ fn killing_the_coupler_stops_the_others_within_3_s() {
 }
 
 #[test]
+fn terminating_the_fluid_stops_the_others_within_3_s() {
+    kill_one("fluid", "-TERM");
+}
+
+#[test]
+fn terminating_the_structure_stops_the_others_within_3_s() {
+    kill_one("structure", "-TERM");
+}
+
+#[test]
 fn terminating_the_coupler_stops_the_run_cleanly() {
     let _guard = serial();
     let before = shm_entries();
     let (run_id, out, mut processes) = ModelRun::new(&["time.end=1000.0"]).start("term");
-    std::thread::sleep(Duration::from_millis(800));
+    wait_for_steps(&out, 50);
     let pid = processes[0].child.id().to_string();
     std::process::Command::new("kill")
         .args(["-TERM", &pid])
@@ -257,7 +280,7 @@ fn a_run_id_in_use_is_refused_and_the_live_run_goes_on() {
     let before = shm_entries();
     let live = ModelRun::new(&["time.end=2.0"]);
     let (run_id, out, mut processes) = live.start("in-use");
-    std::thread::sleep(Duration::from_millis(500));
+    wait_for_steps(&out, 10);
     let second_out = fsi_tests::harness::output_dir(&format!("{run_id}-second"));
     let scene = fsi_tests::harness::repo_root().join("tests/scenes/added-mass.toml");
     let args = vec![

@@ -20,9 +20,8 @@
 //! start-up timeout, naming it). NaN and wrong-length buffers are in `wire_checks.rs`.
 
 use fsi_tests::harness::{
-    Outcome, Process, assert_no_stale_resources, assert_no_stale_shared_memory, bin,
-    csv_rows_so_far, read_csv, repo_root, serial, shm_entries, signal, start_real_roles,
-    start_real_run, wait_all,
+    Outcome, Process, assert_no_stale_resources, bin, csv_rows_so_far, read_csv, repo_root, serial,
+    shm_entries, signal, start_real_roles, start_real_run, wait_all,
 };
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -136,8 +135,8 @@ fn thirty_random_kills_of_the_real_processes_are_each_detected_within_3_s() {
     let mut random = Sequence(seed);
     let roles = ["coupler", "fluid", "structure"];
     let mut detection: Vec<(Phase, &str, f64)> = Vec::new();
-    // Marker files of nodes whose creation a start-up kill interrupted (see
-    // assert_no_stale_shared_memory).
+    // Files of nodes or services whose creation a start-up kill interrupted (see
+    // assert_no_stale_resources).
     let mut partial_nodes = 0;
     for trial in 0..TRIALS {
         let phase = [Phase::StartUp, Phase::Running, Phase::Finishing][trial % 3];
@@ -208,15 +207,13 @@ fn thirty_random_kills_of_the_real_processes_are_each_detected_within_3_s() {
                 String::from_utf8_lossy(&cleanup.stderr)
             );
         }
-        if phase == Phase::StartUp {
-            partial_nodes += assert_no_stale_shared_memory(&run_id, &before);
-        } else {
-            assert_no_stale_resources(&run_id, &before);
-        }
+        // No node of the run and no shared memory; small files of a half-created node or
+        // service (a kill inside iceoryx2's creation, or a cleanup of one) are counted.
+        partial_nodes += assert_no_stale_resources(&run_id, &before);
         detection.push((phase, victim, slowest));
     }
     println!(
-        "start-up kills left {partial_nodes} marker file(s) of half-created nodes (no shared memory)"
+        "the kills left {partial_nodes} file(s) of half-created nodes or services in /tmp/iceoryx2 (no shared memory)"
     );
     for phase in [Phase::StartUp, Phase::Running, Phase::Finishing] {
         let times: Vec<f64> = detection
@@ -370,4 +367,77 @@ fn interrupting_scripts_run_stops_every_process_cleanly() {
     );
     check_outputs(&out, "SIGINT to scripts/run");
     assert_no_stale_resources(&run_id, &before);
+}
+
+/// An output directory that cannot be written is an error before anything starts (through
+/// `scripts/run`) or before the first step (each process started by hand). The test runs as
+/// any user, so the directory is made unwritable by placing it under a regular file.
+#[test]
+fn an_unwritable_output_directory_is_an_error_before_the_first_step() {
+    let _guard = serial();
+    let before = shm_entries();
+    let blocker = fsi_tests::harness::bin_dir()
+        .join("test-runs")
+        .join(format!("not-a-directory-{}", std::process::id()));
+    std::fs::create_dir_all(blocker.parent().expect("parent")).expect("test-runs");
+    std::fs::write(&blocker, "a file, not a directory\n").expect("blocker");
+    let out = blocker.join("out");
+
+    let started = Instant::now();
+    let script = std::process::Command::new(repo_root().join("scripts/run"))
+        .args([
+            scene().display().to_string(),
+            "--no-build".into(),
+            "--out".into(),
+            out.display().to_string(),
+        ])
+        .env("FSI_NO_REPORT", "1")
+        .output()
+        .expect("scripts/run runs");
+    let stderr = String::from_utf8_lossy(&script.stderr);
+    assert_eq!(script.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "cannot write the output directory {}",
+            out.display()
+        )),
+        "{stderr}"
+    );
+    assert!(started.elapsed() < Duration::from_secs(5));
+
+    // By hand: each process refuses before the first step; the run stops, nothing is left.
+    let run_id = fsi_tests::harness::unique_run_id("soak-unwritable");
+    let ok_out = fsi_tests::harness::output_dir(&run_id);
+    let resolved = fsi_tests::harness::resolve_scene(&scene(), &sets(&[]), &ok_out);
+    let args = fsi_tests::harness::process_args(&resolved, &run_id, &out);
+    let mut processes = vec![
+        fsi_tests::harness::spawn("coupler", &bin("coupler"), &args, &ok_out),
+        fsi_tests::harness::spawn("fluid", &bin("fluid-solver"), &args, &ok_out),
+        fsi_tests::harness::spawn("structure", &bin("structure-solver"), &args, &ok_out),
+    ];
+    let outcomes = wait_all(&mut processes, Duration::from_secs(15));
+    let all = logs(&outcomes);
+    for o in &outcomes {
+        assert!(
+            o.status.is_some() && !o.success(),
+            "{} must fail\n{all}",
+            o.name
+        );
+        assert!(
+            o.exited_after < 5.0,
+            "{} took {:.1} s\n{all}",
+            o.name,
+            o.exited_after
+        );
+    }
+    for name in ["coupler", "structure"] {
+        let o = outcomes.iter().find(|o| o.name == name).expect("process");
+        assert!(
+            o.log.contains(&out.display().to_string()),
+            "{name} must name the directory it cannot write\n{all}"
+        );
+    }
+    assert!(!out.exists());
+    assert_no_stale_resources(&run_id, &before);
+    let _ = std::fs::remove_file(&blocker);
 }

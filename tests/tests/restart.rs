@@ -136,8 +136,9 @@ fn an_iqn_ils_run_with_reuse_resumed_from_its_checkpoint_ends_as_the_uninterrupt
 
 fn resumed_run_matches(tag: &str, extra: &[&str]) {
     let _guard = fsi_tests::harness::serial();
+    let before = fsi_tests::harness::shm_entries();
     // The uninterrupted run.
-    let (_, whole, args) = fresh_run(&format!("restart-{tag}-whole"), extra);
+    let (whole_id, whole, args) = fresh_run(&format!("restart-{tag}-whole"), extra);
     let mut child = run_script(&args, &whole);
     assert!(
         wait(
@@ -149,6 +150,8 @@ fn resumed_run_matches(tag: &str, extra: &[&str]) {
         "the uninterrupted run failed\n{}",
         script_log(&whole)
     );
+    // A successful run leaves nothing in shared memory.
+    fsi_tests::harness::assert_no_stale_resources(&whole_id, &before);
     // The two newest checkpoints are kept.
     let kept: Vec<u64> = protocol::checkpoint::complete(&whole)
         .into_iter()
