@@ -428,6 +428,29 @@ fn cases() -> Vec<Case> {
             expect: &["bad --set", "index 3 out of range"],
             ..case("--set of a missing array element", PLATE)
         },
+        // Enclosed water in a coupled scene: the incompressibility dilemma, refused before
+        // the run (scenes/hard/enclosed.toml, and the benchmark without a free surface).
+        Case {
+            expect: &[
+                "key `fluid.walls.2`",
+                "closes the top of water block 0",
+                "incompressibility dilemma",
+            ],
+            line_of: Some("# the lid, on the water surface"),
+            ..case(
+                "a lid on the water of a coupled scene",
+                "hard/enclosed.toml",
+            )
+        },
+        Case {
+            sets: &["fluid.effects=[\"gravity\", \"viscosity\", \"walls\", \"fictitious-bodies\"]"],
+            expect: &[
+                "key `fluid.effects`",
+                "needs the \"free-surface\" effect",
+                "incompressibility dilemma",
+            ],
+            ..case("a coupled scene without a free surface", PLATE)
+        },
         // The run script's own arguments against the scene.
         Case {
             extra_args: &["--structure-cmd", "true"],

@@ -339,6 +339,7 @@ impl Scene {
             self.check_fluid_time_step(check, fluid)?;
             if let Some(structure) = &self.structure {
                 self.check_beams_in_fluid(check, fluid, structure)?;
+                self.check_not_enclosed(check, fluid)?;
             }
         }
         Ok(())
@@ -375,6 +376,74 @@ impl Scene {
                         self.time.step
                     ),
                 ));
+            }
+        }
+        Ok(())
+    }
+
+    /// A coupled scene's water must have a free surface. Enclosed incompressible fluid cannot
+    /// take the volume change of a structure's iterate, so a Dirichlet–Neumann partition
+    /// (velocities to the fluid, forces to the structure) cannot converge whatever the
+    /// relaxation: the incompressibility dilemma (physics notes §6; Küttler et al. 2006).
+    /// Caught here, before any process starts: no `free-surface` effect, or a wall lid over
+    /// the whole top of a water block.
+    fn check_not_enclosed(&self, check: &Check, fluid: &Fluid) -> Result<(), SceneError> {
+        const DILEMMA: &str = "an enclosed incompressible fluid cannot be coupled to a \
+            structure by this Dirichlet–Neumann scheme: the structure's iterate changes the \
+            enclosed volume, which the fluid cannot accept, so the iterations cannot converge \
+            whatever the relaxation (the incompressibility dilemma)";
+        if !fluid.has(fluid::Effect::FreeSurface) {
+            return Err(check.error(
+                "fluid.effects",
+                format!(
+                    "a coupled scene needs the \"free-surface\" effect: without it the water \
+                     is enclosed, and {DILEMMA}; give the water an open surface"
+                ),
+            ));
+        }
+        let dim = self.scene.dimension;
+        let d = self.scene.spacing;
+        // "Up" is against gravity's largest component (y in 2D, z in 3D without gravity).
+        let up = (0..dim)
+            .max_by(|&a, &b| {
+                self.scene.gravity[a]
+                    .abs()
+                    .total_cmp(&self.scene.gravity[b].abs())
+            })
+            .filter(|&a| self.scene.gravity[a] != 0.0)
+            .unwrap_or(dim - 1);
+        let sign = if self.scene.gravity[up] > 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        for (b, block) in fluid.blocks.iter().enumerate() {
+            let top = if sign > 0.0 {
+                block.max[up]
+            } else {
+                block.min[up]
+            };
+            for (w, wall) in fluid.walls.iter().enumerate() {
+                let (near, far) = if sign > 0.0 {
+                    (wall.min[up], wall.max[up])
+                } else {
+                    (-wall.max[up], -wall.min[up])
+                };
+                let surface = sign * top;
+                let lid = near >= surface - 0.5 * d && near <= surface + d && far > surface;
+                let covers = (0..dim).filter(|&a| a != up).all(|a| {
+                    wall.min[a] <= block.min[a] + 0.5 * d && wall.max[a] >= block.max[a] - 0.5 * d
+                });
+                if lid && covers {
+                    return Err(check.error(
+                        format!("fluid.walls.{w}"),
+                        format!(
+                            "this wall closes the top of water block {b} (its surface at \
+                             {top} m): the water is enclosed, and {DILEMMA}; leave a gap above \
+                             the water or remove the lid"
+                        ),
+                    ));
+                }
             }
         }
         Ok(())
