@@ -268,26 +268,43 @@ fn open_wake(node: &Node<Ipc>, name: &str) -> Result<event::PortFactory<Ipc>, Tr
         .map_err(setup(format!("service {name}")))
 }
 
-/// Names of the dead iceoryx2 nodes of run `run_id` (`fsi-<run>-<role>`).
-fn dead_nodes_of_run(run_id: &str) -> Vec<String> {
+/// Name given to a dead node without details (its process was killed while iceoryx2 created
+/// it); such a node cannot be attributed to a run.
+const UNNAMED_NODE: &str = "a node killed while it was created";
+
+/// The dead iceoryx2 nodes of run `run_id` (`fsi-<run>-<role>`), with their names; with
+/// `unnamed`, also the dead nodes without a name.
+fn dead_nodes(run_id: &str, unnamed: bool) -> Vec<(String, iceoryx2::node::DeadNodeView<Ipc>)> {
     use iceoryx2::node::NodeView;
     let prefix = format!("fsi-{run_id}-");
+    let of_run = |name: &str| {
+        name.strip_prefix(&prefix)
+            .is_some_and(|role| Role::ALL.iter().any(|r| r.name() == role))
+    };
     let mut dead = Vec::new();
     let _ = Node::<Ipc>::list(Config::global_config(), |state| {
-        if let NodeState::Dead(view) = &state
-            && let Some(details) = view.details()
-        {
-            let name = details.name().as_str();
-            if name
-                .strip_prefix(&prefix)
-                .is_some_and(|role| Role::ALL.iter().any(|r| r.name() == role))
+        if let NodeState::Dead(view) = state {
+            match view
+                .details()
+                .as_ref()
+                .map(|d| d.name().as_str().to_string())
             {
-                dead.push(name.to_string());
+                Some(name) if of_run(&name) => dead.push((name, view)),
+                None if unnamed => dead.push((UNNAMED_NODE.to_string(), view)),
+                _ => {}
             }
         }
         CallbackProgression::Continue
     });
     dead
+}
+
+/// Names of the dead iceoryx2 nodes of run `run_id`.
+fn dead_nodes_of_run(run_id: &str) -> Vec<String> {
+    dead_nodes(run_id, false)
+        .into_iter()
+        .map(|(name, _)| name)
+        .collect()
 }
 
 /// Removes the stale resources (shared memory, node files) of the dead nodes of run
@@ -297,32 +314,9 @@ fn dead_nodes_of_run(run_id: &str) -> Vec<String> {
 /// too: dead is dead. Returns the names removed and those that could not be (e.g. missing
 /// permissions).
 pub fn remove_stale_nodes_of_run(run_id: &str) -> (Vec<String>, Vec<String>) {
-    use iceoryx2::node::NodeView;
     quiet_iceoryx();
-    let prefix = format!("fsi-{run_id}-");
-    let mut dead = Vec::new();
-    let _ = Node::<Ipc>::list(Config::global_config(), |state| {
-        if let NodeState::Dead(view) = state {
-            let name = view
-                .details()
-                .as_ref()
-                .map(|d| d.name().as_str().to_string());
-            match name {
-                Some(name)
-                    if name
-                        .strip_prefix(&prefix)
-                        .is_some_and(|role| Role::ALL.iter().any(|r| r.name() == role)) =>
-                {
-                    dead.push((name, view))
-                }
-                Some(_) => {}
-                None => dead.push(("a node killed while it was created".to_string(), view)),
-            }
-        }
-        CallbackProgression::Continue
-    });
     let (mut removed, mut failed) = (Vec::new(), Vec::new());
-    for (name, view) in dead {
+    for (name, view) in dead_nodes(run_id, true) {
         match view.try_remove_stale_resources() {
             Ok(()) => removed.push(name),
             Err(_) => failed.push(name),

@@ -560,6 +560,32 @@ pub fn resolve_scene(scene: &Path, sets: &[String], out: &Path) -> PathBuf {
     resolved
 }
 
+/// Waits until `ready()` holds, polling every 2 ms; gives up when a process of `processes`
+/// has exited (then returns `ready()`) or after `limit` (false).
+pub fn wait_until(processes: &mut [Process], limit: Duration, ready: impl Fn() -> bool) -> bool {
+    let deadline = Instant::now() + limit;
+    while Instant::now() < deadline {
+        if ready() {
+            return true;
+        }
+        if processes
+            .iter_mut()
+            .any(|p| matches!(p.child.try_wait(), Ok(Some(_))))
+        {
+            return ready();
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    false
+}
+
+/// Waits until the run in `out` has logged `rows` steps in `coupling.csv` (see
+/// [`wait_until`]).
+pub fn wait_for_steps(processes: &mut [Process], out: &Path, rows: usize, limit: Duration) -> bool {
+    let coupling = out.join("coupling.csv");
+    wait_until(processes, limit, || csv_rows_so_far(&coupling) >= rows)
+}
+
 /// Data rows written so far to a CSV file that a running process appends to (0 if it does not
 /// exist yet).
 pub fn csv_rows_so_far(path: &Path) -> usize {

@@ -30,10 +30,10 @@
 use fsi_tests::harness::{
     Outcome, Process, assert_no_stale_resources, assert_stopped_naming, bin, column, json_number,
     output_dir, process_args, python, read_csv, repo_root, resolve_scene, serial, shm_entries,
-    spawn, unique_run_id, wait_all,
+    spawn, unique_run_id, wait_all, wait_for_steps,
 };
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The scene's plate and water (scenes/hydrostatic-plate.toml).
 const LENGTH: f64 = 1.0;
@@ -240,24 +240,9 @@ fn killing_the_python_fluid_stops_the_rust_processes_within_3_s() {
     let _guard = serial();
     let before = shm_entries();
     let (run_id, out, mut processes) = start("extf-kill", 1000.0);
-    let coupling = out.join("coupling.csv");
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
-        let rows = std::fs::read_to_string(&coupling)
-            .map(|t| t.lines().count())
-            .unwrap_or(0);
-        if rows > 20 {
-            break;
-        }
-        if Instant::now() > deadline
-            || processes
-                .iter_mut()
-                .any(|p| matches!(p.child.try_wait(), Ok(Some(_))))
-        {
-            let outcomes = wait_all(&mut processes, Duration::from_secs(5));
-            panic!("the run did not get going\n{}", logs(&outcomes));
-        }
-        std::thread::sleep(Duration::from_millis(20));
+    if !wait_for_steps(&mut processes, &out, 20, Duration::from_secs(60)) {
+        let outcomes = wait_all(&mut processes, Duration::from_secs(5));
+        panic!("the run did not get going\n{}", logs(&outcomes));
     }
     let pid = processes[1].child.id().to_string();
     let status = std::process::Command::new("kill")

@@ -24,10 +24,11 @@
 
 use fsi_tests::harness::{
     Outcome, Process, assert_no_stale_resources, assert_stopped_naming, bin, column, json_number,
-    output_dir, read_csv, repo_root, serial, shm_entries, spawn, unique_run_id, wait_all,
+    output_dir, python, read_csv, repo_root, serial, shm_entries, spawn, unique_run_id, wait_all,
+    wait_for_steps,
 };
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Coarse hydrostatic plate: d = 25 mm (plate h = 50 mm = 2 particle layers), Δt = 1.25 ms.
 /// The side walls are widened to 0.1 m = 4 layers on the water's lattice, as in
@@ -55,29 +56,6 @@ fn scene() -> PathBuf {
 
 fn participant() -> PathBuf {
     repo_root().join("examples/python-beam/beam_participant.py")
-}
-
-/// The project venv's interpreter, made by `scripts/python-env` if needed.
-fn python() -> PathBuf {
-    let script = repo_root().join("scripts/python-env");
-    let output = std::process::Command::new(&script)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}", script.display()));
-    assert!(
-        output.status.success(),
-        "{} could not create the Python environment (it needs python3 ≥ 3.11 with venv and \
-         access to PyPI for numpy and iceoryx2==0.10.0):\n{}",
-        script.display(),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let path = PathBuf::from(String::from_utf8_lossy(&output.stdout).trim());
-    assert!(
-        path.exists(),
-        "{} printed `{}`, which does not exist",
-        script.display(),
-        path.display()
-    );
-    path
 }
 
 enum Structure {
@@ -239,24 +217,9 @@ fn killing_the_python_beam_stops_the_rust_processes_within_3_s() {
     let (run_id, out, mut processes) =
         start("ext-kill", &Structure::Python(python), &coarse(1000.0));
     // Wait until the run is well under way (a few accepted steps), then kill -9 the Python beam.
-    let coupling = out.join("coupling.csv");
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
-        let rows = std::fs::read_to_string(&coupling)
-            .map(|t| t.lines().count())
-            .unwrap_or(0);
-        if rows > 10 {
-            break;
-        }
-        if Instant::now() > deadline
-            || processes
-                .iter_mut()
-                .any(|p| matches!(p.child.try_wait(), Ok(Some(_))))
-        {
-            let outcomes = wait_all(&mut processes, Duration::from_secs(5));
-            panic!("the run did not get going\n{}", logs(&outcomes));
-        }
-        std::thread::sleep(Duration::from_millis(50));
+    if !wait_for_steps(&mut processes, &out, 10, Duration::from_secs(60)) {
+        let outcomes = wait_all(&mut processes, Duration::from_secs(5));
+        panic!("the run did not get going\n{}", logs(&outcomes));
     }
     let victim = processes
         .iter()

@@ -7,7 +7,7 @@
 
 use fsi_tests::harness::{
     ModelRun, assert_no_stale_resources, assert_stopped_naming, column, serial, shm_entries,
-    wait_all,
+    wait_all, wait_for_steps,
 };
 use std::time::Duration;
 
@@ -83,18 +83,6 @@ fn a_non_finite_velocity_stops_the_run_naming_step_and_iteration() {
     assert_eq!(run.steps().len(), 2);
 }
 
-/// Waits until the run in `out` has logged `rows` steps (panics after 30 s).
-fn wait_for_steps(out: &std::path::Path, rows: usize) {
-    let deadline = std::time::Instant::now() + Duration::from_secs(30);
-    while fsi_tests::harness::csv_rows_so_far(&out.join("coupling.csv")) < rows {
-        assert!(
-            std::time::Instant::now() < deadline,
-            "the run did not reach step {rows}"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
 /// Starts a long run, sends `signal` to `victim` once 50 steps are logged, and checks the
 /// other two.
 fn kill_one(victim: &str, signal: &str) {
@@ -102,7 +90,10 @@ fn kill_one(victim: &str, signal: &str) {
     let before = shm_entries();
     let (run_id, out, mut processes) =
         ModelRun::new(&["time.end=1000.0"]).start(&format!("kill-{victim}"));
-    wait_for_steps(&out, 50);
+    assert!(
+        wait_for_steps(&mut processes, &out, 50, Duration::from_secs(30)),
+        "the run did not reach step 50"
+    );
     let index = processes
         .iter()
         .position(|p| p.name == victim)
@@ -141,7 +132,10 @@ fn a_hung_participant_is_reported_after_the_reply_timeout() {
     let before = shm_entries();
     let (run_id, out, mut processes) =
         ModelRun::new(&["time.end=1000.0", "coupling.timeouts.reply=2.0"]).start("hang-fluid");
-    wait_for_steps(&out, 50);
+    assert!(
+        wait_for_steps(&mut processes, &out, 50, Duration::from_secs(30)),
+        "the run did not reach step 50"
+    );
     let index = processes
         .iter()
         .position(|p| p.name == "fluid")
@@ -221,7 +215,10 @@ fn terminating_the_coupler_stops_the_run_cleanly() {
     let _guard = serial();
     let before = shm_entries();
     let (run_id, out, mut processes) = ModelRun::new(&["time.end=1000.0"]).start("term");
-    wait_for_steps(&out, 50);
+    assert!(
+        wait_for_steps(&mut processes, &out, 50, Duration::from_secs(30)),
+        "the run did not reach step 50"
+    );
     let pid = processes[0].child.id().to_string();
     std::process::Command::new("kill")
         .args(["-TERM", &pid])
@@ -280,7 +277,10 @@ fn a_run_id_in_use_is_refused_and_the_live_run_goes_on() {
     let before = shm_entries();
     let live = ModelRun::new(&["time.end=2.0"]);
     let (run_id, out, mut processes) = live.start("in-use");
-    wait_for_steps(&out, 10);
+    assert!(
+        wait_for_steps(&mut processes, &out, 10, Duration::from_secs(30)),
+        "the run did not reach step 10"
+    );
     let second_out = fsi_tests::harness::output_dir(&format!("{run_id}-second"));
     let scene = fsi_tests::harness::repo_root().join("tests/scenes/added-mass.toml");
     let args = vec![
@@ -334,14 +334,10 @@ fn a_stale_run_left_by_a_crash_is_cleaned_by_the_next_run_with_its_id() {
     let before = shm_entries();
     let crashed = ModelRun::new(&["time.end=1000.0"]);
     let (run_id, out, mut processes) = crashed.start("stale");
-    let deadline = std::time::Instant::now() + Duration::from_secs(30);
-    while fsi_tests::harness::csv_rows_so_far(&out.join("coupling.csv")) < 20 {
-        assert!(
-            std::time::Instant::now() < deadline,
-            "the run did not get going"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    assert!(
+        wait_for_steps(&mut processes, &out, 20, Duration::from_secs(30)),
+        "the run did not get going"
+    );
     for p in &processes {
         let _ = std::process::Command::new("kill")
             .args(["-KILL", &p.child.id().to_string()])

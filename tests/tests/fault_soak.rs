@@ -20,8 +20,8 @@
 //! start-up timeout, naming it). NaN and wrong-length buffers are in `wire_checks.rs`.
 
 use fsi_tests::harness::{
-    Outcome, Process, assert_no_stale_resources, bin, csv_rows_so_far, read_csv, repo_root, serial,
-    shm_entries, signal, start_real_roles, start_real_run, wait_all,
+    Outcome, assert_no_stale_resources, bin, csv_rows_so_far, read_csv, repo_root, serial,
+    shm_entries, signal, start_real_roles, start_real_run, wait_all, wait_until,
 };
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -86,24 +86,6 @@ enum Phase {
     Finishing,
 }
 
-/// Waits until `ready()` or until some process has exited; false if one exited first.
-fn wait_for(processes: &mut [Process], limit: Duration, ready: impl Fn() -> bool) -> bool {
-    let deadline = Instant::now() + limit;
-    while Instant::now() < deadline {
-        if ready() {
-            return true;
-        }
-        if processes
-            .iter_mut()
-            .any(|p| matches!(p.child.try_wait(), Ok(Some(_))))
-        {
-            return ready();
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    false
-}
-
 /// The outputs of a run that stopped: every CSV parses, probes.csv has a row per logged step.
 fn check_outputs(out: &Path, context: &str) {
     let steps = read_csv(&out.join("coupling.csv")).len();
@@ -153,7 +135,7 @@ fn thirty_random_kills_of_the_real_processes_are_each_detected_within_3_s() {
             Phase::Running => {
                 let at = 1 + random.below(STEPS as u64 - 2) as usize;
                 assert!(
-                    wait_for(&mut processes, Duration::from_secs(30), || {
+                    wait_until(&mut processes, Duration::from_secs(30), || {
                         csv_rows_so_far(&coupling) >= at
                     }),
                     "{context}: the run did not reach step {at}"
@@ -161,7 +143,7 @@ fn thirty_random_kills_of_the_real_processes_are_each_detected_within_3_s() {
             }
             Phase::Finishing => {
                 assert!(
-                    wait_for(&mut processes, Duration::from_secs(30), || {
+                    wait_until(&mut processes, Duration::from_secs(30), || {
                         csv_rows_so_far(&coupling) >= STEPS
                     }),
                     "{context}: the run did not reach its last step"
@@ -237,7 +219,7 @@ fn a_hung_coupler_is_reported_by_both_participants_after_the_reply_timeout() {
         start_real_run("soak-hang", &scene(), &sets(&["time.end=10.0"]));
     let coupling = out.join("coupling.csv");
     assert!(
-        wait_for(&mut processes, Duration::from_secs(30), || csv_rows_so_far(
+        wait_until(&mut processes, Duration::from_secs(30), || csv_rows_so_far(
             &coupling
         ) >= 10),
         "the run did not get going"
