@@ -269,28 +269,17 @@ impl Scene {
         Self::parse(&text, path, overrides)
     }
 
-    /// As [`Scene::load`], from text already in memory (`path` is used in messages).
+    /// As [`Scene::load`], from text already in memory (`path` is used in messages; a
+    /// `base` it names is read relative to it).
     pub fn parse(text: &str, path: &Path, overrides: &[String]) -> Result<Scene, SceneError> {
         let check = Check::new(path);
-        // TOML syntax errors carry their own line and column in the message.
-        let mut table: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| check.error("", format!("not valid TOML: {e}")))?;
+        let layers = Layers::read(text, path)?;
+        let mut table = layers.merged()?;
         for item in overrides {
             apply_override(&mut table, item)
                 .map_err(|m| check.error(item.clone(), format!("bad --set: {m}")))?;
         }
-        let located = |mut error: SceneError| {
-            // A key that an override set is named by the override, not by a file line.
-            let overridden = overrides.iter().any(|o| {
-                o.split_once('=')
-                    .is_some_and(|(k, _)| error.key.starts_with(k.trim()))
-            });
-            if !overridden {
-                error.line = line_of(text, &error.key);
-            }
-            error
-        };
+        let located = |error: SceneError| layers.locate(error, overrides);
         let deserializer = toml::Value::Table(table);
         let mut scene: Scene = serde_path_to_error::deserialize(deserializer).map_err(|e| {
             // serde_path_to_error writes array elements as `a[0]`; keys here are `a.0`.
@@ -586,6 +575,190 @@ impl Scene {
     }
 }
 
+/// Deepest chain of `base` files a scene may have.
+const MAX_BASE_DEPTH: usize = 8;
+
+/// One file of a scene: the scene itself or a `base` it builds on.
+#[derive(Debug)]
+struct Layer {
+    path: PathBuf,
+    text: String,
+    /// The file's own keys, without `base` and `set`.
+    table: toml::Table,
+    /// Its `set = ["key=value", …]` list.
+    sets: Vec<String>,
+}
+
+/// A scene file and the chain of `base` files under it, the base first.
+///
+/// A scene may start from another: `base = "FILE"` (relative to the scene's own file) takes
+/// every key of FILE; the scene's tables are merged into the base's key by key, and any other
+/// value it gives, arrays of tables included, replaces the base's. `set = ["key=value", …]`
+/// then changes single keys as `--set` does, array elements too (`fluid.blocks.0.max`).
+#[derive(Debug)]
+struct Layers(Vec<Layer>);
+
+impl Layers {
+    fn read(text: &str, path: &Path) -> Result<Layers, SceneError> {
+        let mut layers = Vec::new();
+        let (mut text, mut path) = (text.to_string(), path.to_path_buf());
+        loop {
+            let check = Check::new(&path);
+            // TOML syntax errors carry their own line and column in the message.
+            let mut table: toml::Table = text
+                .parse()
+                .map_err(|e: toml::de::Error| check.error("", format!("not valid TOML: {e}")))?;
+            let located = |key: &str, message: String| SceneError {
+                line: line_of(&text, key),
+                ..check.error(key, message)
+            };
+            let sets = match table.remove("set") {
+                None => Vec::new(),
+                Some(toml::Value::Array(items)) => items
+                    .into_iter()
+                    .map(|v| match v {
+                        toml::Value::String(s) => Ok(s),
+                        other => Err(located(
+                            "set",
+                            format!("must be a list of \"key=value\" strings (found {other})"),
+                        )),
+                    })
+                    .collect::<Result<_, _>>()?,
+                Some(other) => {
+                    return Err(located(
+                        "set",
+                        format!("must be a list of \"key=value\" strings (found {other})"),
+                    ));
+                }
+            };
+            let base = match table.remove("base") {
+                None => None,
+                Some(toml::Value::String(file)) => Some(file),
+                Some(other) => {
+                    return Err(located(
+                        "base",
+                        format!("must be the path of a scene file (found {other})"),
+                    ));
+                }
+            };
+            let next = base
+                .map(|file| {
+                    let base_path = path.parent().unwrap_or(Path::new(".")).join(&file);
+                    if layers.len() + 1 >= MAX_BASE_DEPTH {
+                        return Err(located(
+                            "base",
+                            format!(
+                                "more than {MAX_BASE_DEPTH} scene files build on each other (a cycle?)"
+                            ),
+                        ));
+                    }
+                    std::fs::read_to_string(&base_path)
+                        .map(|t| (t, base_path.clone()))
+                        .map_err(|e| {
+                            located(
+                                "base",
+                                format!("cannot read the base scene {}: {e}", base_path.display()),
+                            )
+                        })
+                })
+                .transpose()?;
+            layers.push(Layer {
+                path: path.clone(),
+                text: text.clone(),
+                table,
+                sets,
+            });
+            match next {
+                Some((t, p)) => (text, path) = (t, p),
+                None => break,
+            }
+        }
+        layers.reverse();
+        Ok(Layers(layers))
+    }
+
+    /// The keys of every layer, each merged over the ones below it, with their `set`s.
+    fn merged(&self) -> Result<toml::Table, SceneError> {
+        let mut table = toml::Table::new();
+        for layer in &self.0 {
+            merge(&mut table, layer.table.clone());
+            for item in &layer.sets {
+                apply_override(&mut table, item).map_err(|m| SceneError {
+                    line: line_of(&layer.text, "set"),
+                    ..Check::new(&layer.path).error(item.clone(), format!("bad set: {m}"))
+                })?;
+            }
+        }
+        Ok(table)
+    }
+
+    /// `error` pointed at the file (and line) that gave its key: a `--set` override, else the
+    /// uppermost file that sets it (by `set` or by the key itself), else the file that has
+    /// most of its path (a missing key is reported at its table).
+    fn locate(&self, mut error: SceneError, overrides: &[String]) -> SceneError {
+        let sets_key = |item: &String| {
+            item.split_once('=').is_some_and(|(k, _)| {
+                let k = k.trim();
+                error.key == k || error.key.starts_with(&format!("{k}."))
+            })
+        };
+        let scene = self.0.last().expect("a scene has at least its own file");
+        error.file = scene.path.clone();
+        error.line = None;
+        if error.key.is_empty() || overrides.iter().any(sets_key) {
+            return error;
+        }
+        let parts: Vec<&str> = error.key.split('.').collect();
+        let mut best: Option<(&Layer, usize)> = None;
+        for layer in self.0.iter().rev() {
+            if layer.sets.iter().any(sets_key) {
+                error.file = layer.path.clone();
+                error.line = line_of(&layer.text, "set");
+                return error;
+            }
+            let depth = depth_of(&layer.table, &parts);
+            if best.is_none_or(|(_, d)| depth > d) {
+                best = Some((layer, depth));
+            }
+        }
+        if let Some((layer, _)) = best {
+            error.file = layer.path.clone();
+            error.line = line_of(&layer.text, &error.key);
+        }
+        error
+    }
+}
+
+/// Merges `upper` into `lower`: tables key by key, any other value replaced.
+fn merge(lower: &mut toml::Table, upper: toml::Table) {
+    for (key, value) in upper {
+        match (lower.get_mut(&key), value) {
+            (Some(toml::Value::Table(l)), toml::Value::Table(u)) => merge(l, u),
+            (_, value) => {
+                lower.insert(key, value);
+            }
+        }
+    }
+}
+
+/// How many leading parts of a dotted key `table` has.
+fn depth_of(table: &toml::Table, parts: &[&str]) -> usize {
+    let mut value: Option<&toml::Value> = None;
+    for (n, part) in parts.iter().enumerate() {
+        let next = match value {
+            None => table.get(*part),
+            Some(toml::Value::Table(t)) => t.get(*part),
+            Some(toml::Value::Array(a)) => part.parse::<usize>().ok().and_then(|i| a.get(i)),
+            Some(_) => None,
+        };
+        match next {
+            Some(v) => value = Some(v),
+            None => return n,
+        }
+    }
+    parts.len()
+}
+
 /// The line (1-based) of the dotted `key` in the TOML `text`: of the key itself, or of its
 /// nearest enclosing table or array element that the file has (a missing key is reported at
 /// its table). `None` if the text has no part of the path.
@@ -699,11 +872,20 @@ mod tests {
 
     fn scene_files() -> Vec<PathBuf> {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes");
-        let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
-            .expect("the scenes directory")
-            .map(|e| e.expect("a directory entry").path())
-            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
-            .collect();
+        let toml_files = |dir: &Path| {
+            std::fs::read_dir(dir)
+                .expect("a scenes directory")
+                .map(|e| e.expect("a directory entry").path())
+                .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+                .collect::<Vec<_>>()
+        };
+        let mut files = toml_files(&dir);
+        // scenes/hard/enclosed.toml is refused on purpose (tests/tests/scenes.rs).
+        files.extend(
+            toml_files(&dir.join("hard"))
+                .into_iter()
+                .filter(|p| !p.ends_with("enclosed.toml")),
+        );
         files.sort();
         assert!(files.len() >= 6, "scenes: {files:?}");
         files
@@ -713,7 +895,8 @@ mod tests {
     fn every_scene_resolves_to_a_file_that_parses_back_to_the_same_scene() {
         for file in scene_files() {
             let overrides = vec!["time.end=0.25".to_string()];
-            let scene = Scene::load(&file, &overrides).expect("a committed scene is valid");
+            let scene = Scene::load(&file, &overrides)
+                .unwrap_or_else(|e| panic!("a committed scene is valid: {e}"));
             let resolved = scene.resolved_toml(&overrides);
             assert!(resolved.contains("#   --set time.end=0.25"), "{resolved}");
             let again = Scene::parse(&resolved, Path::new("resolved.toml"), &[])
@@ -781,5 +964,99 @@ mod tests {
         );
         let error = parse(text, "t.toml", &["time.step.x=1"]).expect_err("bad --set");
         assert!(error.message.starts_with("bad --set"), "{error}");
+    }
+
+    /// A scene file in a fresh directory of its own, for the `base` tests.
+    fn files(tag: &str, files: &[(&str, &str)]) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("fsi-scene-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        for (name, text) in files {
+            std::fs::write(dir.join(name), text).unwrap();
+        }
+        dir
+    }
+
+    const BASE: &str = "[scene]\nname = \"base\"\ndimension = 2\nspacing = 0.1\ngravity = [0.0, -9.81]\n\n[time]\nstep = 0.1\nend = 1.0\n\n[fluid]\ndensity = 1000.0\nviscosity = 1.0e-3\n\n[[fluid.blocks]]\nmin = [0.0, 0.0]\nmax = [1.0, 1.0]\n";
+
+    #[test]
+    fn a_scene_builds_on_its_base_table_by_table_and_by_set() {
+        let dir = files(
+            "base",
+            &[
+                ("base.toml", BASE),
+                (
+                    "sub/child.toml",
+                    "base = \"../base.toml\"\nset = [\"fluid.blocks.0.max=[1.0, 2.0]\"]\n[scene]\nname = \"child\"\n[fluid]\ndensity = 500.0\n",
+                ),
+                (
+                    "sub/grandchild.toml",
+                    "base = \"child.toml\"\n[time]\nend = 3.0\n",
+                ),
+            ],
+        );
+        let scene = Scene::load(&dir.join("sub/grandchild.toml"), &["time.step=0.02".into()])
+            .expect("a valid chain");
+        let fluid = scene.fluid.as_ref().unwrap();
+        assert_eq!(
+            (
+                scene.scene.name.as_str(),
+                scene.scene.spacing,
+                fluid.density
+            ),
+            ("child", 0.1, 500.0)
+        );
+        assert_eq!(fluid.viscosity, 1.0e-3, "merged key by key, not replaced");
+        assert_eq!((scene.time.end, scene.time.step), (3.0, 0.02));
+        assert_eq!(fluid.blocks[0].max, vec![1.0, 2.0]);
+        // The resolved file is complete: it parses without its bases.
+        let again = Scene::parse(&scene.resolved_toml(&[]), Path::new("r.toml"), &[]).unwrap();
+        assert_eq!(
+            toml::to_string(&again).unwrap(),
+            toml::to_string(&scene).unwrap()
+        );
+    }
+
+    #[test]
+    fn errors_in_a_layered_scene_name_the_file_that_gave_the_key() {
+        let dir = files(
+            "base-errors",
+            &[
+                (
+                    "base.toml",
+                    &BASE.replace("end = 1.0", "end = 1.0\ncourant = 3.0"),
+                ),
+                (
+                    "fixed.toml",
+                    "base = \"base.toml\"\n[time]\ncourant = 0.5\n[fluid]\ndensity = -1.0\n",
+                ),
+                (
+                    "bad-set.toml",
+                    "base = \"base.toml\"\n\n\n\nset = [\"fluid.blocks.0.max=[0.05, 1.0]\"]\n[time]\ncourant = 0.5\n",
+                ),
+                ("loop.toml", "base = \"loop.toml\"\n"),
+                ("missing.toml", "base = \"nowhere.toml\"\n"),
+            ],
+        );
+        let load = |name: &str| Scene::load(&dir.join(name), &[]).expect_err(name);
+        // The base's own bad key is reported in the base, at its line ...
+        let e = Scene::load(&dir.join("base.toml"), &[]).expect_err("courant 3");
+        assert_eq!((e.key.as_str(), e.line), ("time.courant", Some(10)), "{e}");
+        // ... a key the scene overrides is the scene's.
+        let e = load("fixed.toml");
+        assert_eq!(e.file, dir.join("fixed.toml"), "{e}");
+        assert_eq!((e.key.as_str(), e.line), ("fluid.density", Some(5)), "{e}");
+        let e = load("bad-set.toml");
+        assert!(e.key.starts_with("fluid.blocks.0"), "{e}");
+        assert_eq!(
+            (e.file.clone(), e.line),
+            (dir.join("bad-set.toml"), Some(5)),
+            "{e}"
+        );
+        let e = load("loop.toml");
+        assert!(e.message.contains("build on each other"), "{e}");
+        let e = load("missing.toml");
+        assert_eq!((e.key.as_str(), e.line), ("base", Some(1)), "{e}");
+        assert!(e.message.contains("nowhere.toml"), "{e}");
+        std::fs::remove_dir_all(dir).ok();
     }
 }

@@ -34,7 +34,10 @@ follows from the sections present:
 `scripts/run SCENE --set KEY=VALUE` overrides any key: KEY is the dotted path below (a
 number indexes an array of tables, e.g. `fluid.blocks.0.max`), VALUE a TOML literal
 (`0.1`, `true`, `\"iqn-ils\"`, `[1.0, 2.0]`); a value that is not a TOML literal is taken as
-a string. `fsi-scene check SCENE [--set …] --write FILE` validates a scene and writes it
+a string. A scene may build on another: `base = \"FILE\"` (relative to the scene) takes every
+key of FILE, the scene's own tables are merged into it key by key (any other value, an
+array of tables too, replaces the base's), and `set = [\"KEY=VALUE\", …]` then changes single
+keys as `--set` does (e.g. `scenes/hard/`). `fsi-scene check SCENE [--set …] --write FILE` validates a scene and writes it
 resolved (overrides applied, every default filled in); every run writes it as
 `scene.toml` into its output directory.
 

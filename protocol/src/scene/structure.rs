@@ -534,6 +534,21 @@ impl Beam {
                 "below/above needs a section height with a vertical (y) component (the beam is vertical)",
             ));
         }
+        // The free-side layer is held at p = 0; with no other layer the fluid's pressure has
+        // nothing to act on and the beam is not loaded (measured: the benchmark at d = 50 mm
+        // sagged 6.5 % of its static answer and its added mass vanished).
+        if self.free_side != FreeSide::None && (self.height / spacing).round() < 2.0 {
+            return Err(check.error(
+                format!("{key}.height"),
+                format!(
+                    "with free_side = \"{}\" the section needs at least two particle layers (height {} m = {} × scene.spacing {spacing} m): the free-side layer is held at p = 0, so a single layer carries no load; refine the spacing to at most {} m",
+                    if self.free_side == FreeSide::Below { "below" } else { "above" },
+                    self.height,
+                    (self.height / spacing).round(),
+                    0.5 * self.height
+                ),
+            ));
+        }
         Ok(())
     }
 }
@@ -618,5 +633,22 @@ component = "displacement_y"
         );
         let error = parse(&["structure.beams.0.supports=\"clamped\""]).expect_err("unknown key");
         assert!(error.to_string().contains("supports"), "{error}");
+    }
+
+    #[test]
+    fn a_free_side_needs_two_particle_layers() {
+        // h = 0.05 m at d = 0.05 m: one layer, the free-side one, would carry no load.
+        let error = parse(&["scene.spacing=0.05", "structure.beams.0.end=[1.0, -0.025]"])
+            .expect_err("one layer");
+        assert_eq!(error.key, "structure.beams.0.height", "{error}");
+        assert!(
+            error.message.contains("at least two particle layers"),
+            "{error}"
+        );
+        assert!(error.message.contains("at most 0.025 m"), "{error}");
+        // Two layers (d = 25 mm), or one layer with fluid on both faces, are fine.
+        parse(&["scene.spacing=0.025"]).expect("two layers");
+        parse(&["scene.spacing=0.05", "structure.beams.0.free_side=\"none\""])
+            .expect("no free side");
     }
 }
