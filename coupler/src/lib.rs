@@ -6,3 +6,4 @@ pub mod accelerator;
 pub mod convergence;
 pub mod output;
 pub mod scheme;
+pub mod stability;

@@ -188,6 +188,9 @@ pub struct Summary {
     /// figures this process only.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub restarted_after_step: Option<u64>,
+    /// The stability report (coupler/src/stability.rs), made before step 1.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stability: Option<crate::stability::Report>,
 }
 
 impl Summary {

@@ -5,6 +5,7 @@
 use crate::accelerator::{self, Accelerator};
 use crate::convergence::{self, Measure, norm, rms};
 use crate::output::{IterationRow, Logs, StepRow, Summary};
+use crate::stability::{self, Report};
 use protocol::scene::Scene;
 use protocol::scene::coupling::{Coupling, OnMaxIterations, Scheme};
 use protocol::{CouplerLink, DriverError, Status, StepInfo};
@@ -106,6 +107,9 @@ struct Loop {
     /// Solver seconds of the steps before a restart (in the summary totals, not in the
     /// exchange times of this process).
     restored_compute: f64,
+    /// Iterate exchanges already sent in the current step before its own iterations (the
+    /// stability probe's, at step 1): the step's iterations are numbered after them.
+    iteration_offset: u32,
 }
 
 impl Loop {
@@ -136,7 +140,7 @@ impl Loop {
         loop {
             let info = StepInfo {
                 step,
-                iteration: row.iterations,
+                iteration: self.iteration_offset + row.iterations,
                 time,
                 dt: self.dt,
             };
@@ -235,10 +239,11 @@ impl Loop {
         self.predictor.copy_from_slice(&self.tilde);
         let info = StepInfo {
             step,
-            iteration: row.iterations,
+            iteration: self.iteration_offset + row.iterations,
             time,
             dt: self.dt,
         };
+        self.iteration_offset = 0;
         let times = link.accept(&info, &self.u)?;
         row.fluid_seconds += times.fluid;
         row.structure_seconds += times.structure;
@@ -270,6 +275,7 @@ struct CouplerState {
     iterations_max: u32,
     fluid_seconds: f64,
     structure_seconds: f64,
+    stability: Option<Report>,
 }
 
 const ROLE: &str = "coupler";
@@ -285,6 +291,7 @@ impl Loop {
             iterations_max: summary.iterations_max,
             fluid_seconds: summary.seconds.fluid,
             structure_seconds: summary.seconds.structure,
+            stability: summary.stability.clone(),
         }
     }
 
@@ -325,6 +332,7 @@ impl Loop {
         summary.seconds.fluid = saved.fluid_seconds;
         summary.seconds.structure = saved.structure_seconds;
         summary.restarted_after_step = Some(step);
+        summary.stability = saved.stability;
         self.restored_compute = saved.fluid_seconds + saved.structure_seconds;
         Ok(step)
     }
@@ -380,6 +388,7 @@ pub fn run(
         coupler_seconds: 0.0,
         iterations_here: 0,
         restored_compute: 0.0,
+        iteration_offset: 0,
     };
 
     let steps = scene.time.steps();
@@ -396,7 +405,32 @@ pub fn run(
                 );
                 step + 1
             }
-            None => 1,
+            None => {
+                let measured = if state.coupling.stability_probe > 0 && len > 0 {
+                    let m = stability::probe(
+                        link,
+                        state.dt,
+                        &state.predictor,
+                        state.coupling.stability_probe,
+                    )?;
+                    state.iteration_offset = m.iterations;
+                    state.exchange_wall += m.seconds;
+                    summary.seconds.fluid += m.fluid_seconds;
+                    summary.seconds.structure += m.structure_seconds;
+                    Some(m)
+                } else {
+                    None
+                };
+                let report = Report::new(scene, measured);
+                for line in report.to_string().lines() {
+                    tracing::info!("{line}");
+                }
+                for warning in report.warnings(scene) {
+                    tracing::warn!("{warning}");
+                }
+                summary.stability = Some(report);
+                1
+            }
         };
         for step in first..=steps {
             let row = state.advance(link, logs, step)?;

@@ -122,6 +122,29 @@ pub fn start_real_run(tag: &str, scene: &Path, sets: &[String]) -> (String, Path
     start_real_roles(tag, scene, sets, &["coupler", "fluid", "structure"])
 }
 
+/// Runs the three real processes on `scene` with `sets` and waits for them (watchdog
+/// `timeout`).
+pub fn real_run(tag: &str, scene: &Path, sets: &[String], timeout: Duration) -> Finished {
+    let (run_id, out, mut processes) = start_real_run(tag, scene, sets);
+    let mut outcomes = wait_all(&mut processes, timeout).into_iter();
+    Finished {
+        run_id,
+        out,
+        coupler: outcomes.next().expect("coupler"),
+        fluid: outcomes.next().expect("fluid"),
+        structure: outcomes.next().expect("structure"),
+    }
+}
+
+/// `summary.json`'s `stability` report of a finished run (coupler/src/stability.rs).
+pub fn stability(out: &Path) -> serde_json::Value {
+    let path = out.join("summary.json");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let summary: serde_json::Value = serde_json::from_str(&text).expect("summary.json is JSON");
+    summary["stability"].clone()
+}
+
 /// As [`start_real_run`], but only the processes of `roles` (in that order).
 pub fn start_real_roles(
     tag: &str,

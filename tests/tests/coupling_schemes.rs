@@ -357,3 +357,53 @@ fn iqn_ils_converges_and_reusing_past_steps_cuts_the_iterations() {
         "IQN-ILS reusing 2 steps {r}, without {q}, Aitken {a}"
     );
 }
+
+/// The coupler's stability probe (coupler/src/stability.rs) measures the model's added-mass
+/// ratio: with one μ = A/(m + kΔt²) the interface map is −μ I and Arnoldi finds it exactly;
+/// on the spread μ ∈ [2, 8]/(1 + kΔt²/m) its Ritz value of largest modulus lies within 3 %
+/// below the top of the spectrum (measured 7.817 against 7.992 with 6 probe vectors). The
+/// probe's exchanges come before the step's own iterations and change no count: with one μ
+/// the first probe direction is already an eigenvector, so Arnoldi stops after it (one
+/// exchange at the predictor and one probe).
+#[test]
+fn the_stability_probe_measures_the_added_mass_ratio() {
+    let one = ModelRun::new(&[]).run("probe-one");
+    assert!(one.all_succeeded(), "{}", one.logs());
+    let report = fsi_tests::harness::stability(&one.out);
+    let amplification = report["amplification"].as_f64().unwrap();
+    assert!(
+        (amplification / mu() - 1.0).abs() < 1e-9,
+        "{amplification} against μ = {}",
+        mu()
+    );
+    assert_eq!(report["probe_iterations"].as_u64(), Some(2));
+    let limit = report["constant_relaxation_limit"].as_f64().unwrap();
+    assert!((limit - 2.0 / (1.0 + mu())).abs() < 1e-9, "{limit}");
+    assert_eq!(report["css_can_be_stable"].as_bool(), Some(false));
+    assert!(ints(&one.steps(), "iterations").iter().all(|&n| n == 3));
+
+    let spread = ModelRun::new(&[])
+        .fluid(&["--added-mass-min", "2", "--added-mass-max", "8"])
+        .run("probe-spread");
+    assert!(spread.all_succeeded(), "{}", spread.logs());
+    let top = 8.0 / (MASS + STIFFNESS * DT * DT);
+    let measured = fsi_tests::harness::stability(&spread.out)["amplification"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        measured <= top * (1.0 + 1e-9) && measured > 0.97 * top,
+        "{measured} against the spectrum's top {top}"
+    );
+
+    // A light added mass (μ = 0.5): CSS is not ruled out, and indeed stays bounded.
+    let light = ModelRun::new(&["coupling.scheme=\"explicit\""])
+        .fluid(&["--added-mass-min", "0.5"])
+        .run("probe-light");
+    assert!(light.all_succeeded(), "{}", light.logs());
+    let report = fsi_tests::harness::stability(&light.out);
+    assert_eq!(
+        report["css_can_be_stable"].as_bool(),
+        Some(true),
+        "{report}"
+    );
+}

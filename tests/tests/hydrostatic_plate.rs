@@ -267,4 +267,21 @@ fn css_diverges_and_the_coupler_reports_the_step() {
         .map(f64::abs)
         .fold(0.0, f64::max);
     assert!(peak > 2.0 * 7.04e-5, "peak |δ| = {peak:.3e} m");
+
+    // The stability report, made before step 1, said so: CSS cannot be stable with an
+    // interface amplification above 1 (measured 2.50 here), and the coupler warned.
+    let report = fsi_tests::harness::stability(&run.out);
+    let amplification = report["amplification"].as_f64().expect("measured");
+    assert!(amplification > 1.0, "{report}");
+    assert_eq!(
+        report["css_can_be_stable"].as_bool(),
+        Some(false),
+        "{report}"
+    );
+    assert!(
+        run.coupler.log.contains("CSS cannot be stable")
+            && run.coupler.log.contains("expect it to diverge"),
+        "{}",
+        run.logs()
+    );
 }

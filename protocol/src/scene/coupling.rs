@@ -66,7 +66,9 @@ pub enum Accelerator {
         #[schemars(range(min = 0, max = 100))]
         reuse_steps: u32,
         /// A column is dropped when orthogonalising it leaves less than this fraction of its
-        /// norm (QR filter; default 1e-8).
+        /// norm (QR filter; default 1e-3). With 1e-8, reused columns that were nearly
+        /// dependent made IQN-ILS diverge within a step on the light-plate-500 and deep-water
+        /// hard scenes (reuse_steps = 8, CI size); 1e-3 and 1e-2 converge every step there.
         #[serde(default = "default_filter")]
         #[schemars(range(min = 1e-16, max = 0.5))]
         filter: f64,
@@ -78,7 +80,7 @@ pub enum Accelerator {
 }
 
 fn default_filter() -> f64 {
-    1e-8
+    1e-3
 }
 fn default_max_columns() -> u32 {
     100
@@ -202,6 +204,14 @@ pub struct Coupling {
     pub velocity_limit: Option<f64>,
     #[serde(default)]
     pub timeouts: Timeouts,
+    /// Stability report: before the first step's iterations the coupler measures the
+    /// added-mass ratio μ_max (largest eigenvalue of (M_s + βΔt²K)⁻¹M_a) from the two
+    /// solvers' response to this many probe velocities (Arnoldi on the interface map; this
+    /// many extra iterations plus one, at step 1 only). 0 = no probe (the report then rests
+    /// on the geometric bound alone). Default 6.
+    #[serde(default = "default_stability_probe")]
+    #[schemars(range(min = 0, max = 50))]
+    pub stability_probe: u32,
 }
 
 fn default_scheme() -> Scheme {
@@ -212,6 +222,9 @@ fn default_min_iterations() -> u32 {
 }
 fn default_max_iterations() -> u32 {
     100
+}
+fn default_stability_probe() -> u32 {
+    6
 }
 fn default_on_max() -> OnMaxIterations {
     OnMaxIterations::Fail
@@ -228,6 +241,7 @@ impl Default for Coupling {
             convergence: Convergence::default(),
             velocity_limit: None,
             timeouts: Timeouts::default(),
+            stability_probe: default_stability_probe(),
         }
     }
 }
@@ -293,6 +307,12 @@ impl Coupling {
         if let Some(v) = self.velocity_limit {
             check.positive("coupling.velocity_limit", v)?;
         }
+        check.within_int(
+            "coupling.stability_probe",
+            self.stability_probe.into(),
+            0,
+            50,
+        )?;
         check.positive("coupling.timeouts.startup", self.timeouts.startup)?;
         check.positive("coupling.timeouts.reply", self.timeouts.reply)?;
         Ok(())

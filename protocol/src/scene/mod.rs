@@ -11,6 +11,7 @@
 //! in SCENES.md (`fsi-scene keys > SCENES.md`); `validate` must enforce those bounds, which
 //! a test checks for every bounded key. All quantities are SI (m, kg, s, N, Pa).
 
+pub mod added_mass;
 pub mod coupling;
 pub mod fluid;
 pub mod reference;
