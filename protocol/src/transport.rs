@@ -600,7 +600,13 @@ impl Endpoint {
         sample.send().map_err(|e| TransportError::Send {
             detail: format!("{e:?}"),
         })?;
-        self.wake_peers();
+        // Only the peers that read the message are woken: on a machine with fewer cores than
+        // processes a needless wake-up takes a core from the one that has work (the other
+        // still finds the sample when it next looks, and drops it).
+        match header.command() {
+            Some(command) => self.wake(command.readers(self.role)),
+            None => self.wake(&self.role.peers()),
+        }
         Ok(Ok(()))
     }
 
@@ -614,8 +620,8 @@ impl Endpoint {
         Ok(())
     }
 
-    fn wake_peers(&self) {
-        for peer in &self.peers {
+    fn wake(&self, roles: &[Role]) {
+        for peer in self.peers.iter().filter(|p| roles.contains(&p.role)) {
             // A peer that has gone cannot be woken; its loss is detected by the liveness check.
             let _ = peer.notifier.notify();
         }

@@ -64,6 +64,25 @@ pub enum Command {
 }
 
 impl Command {
+    /// The roles that read this command when `sender` sends it (PROTOCOL.md §3); the others
+    /// receive the sample too but drop it. Used to wake only the readers.
+    pub fn readers(self, sender: Role) -> &'static [Role] {
+        use Role::{Coupler, Fluid, Structure};
+        match (sender, self) {
+            (Coupler, Command::Iterate) => &[Fluid],
+            (Fluid, Command::Initialize) | (Fluid, Command::AcceptStep) => &[Coupler],
+            (Structure, Command::Iterate) => &[Coupler],
+            (Fluid, Command::Iterate) => &[Structure, Coupler],
+            (Structure, Command::Initialize) | (Structure, Command::AcceptStep) => {
+                &[Fluid, Coupler]
+            }
+            (Fluid, Command::Finish) | (Structure, Command::Finish) => &[Coupler],
+            (Coupler, _) => &[Fluid, Structure],
+            (Fluid, _) => &[Coupler, Structure],
+            (Structure, _) => &[Coupler, Fluid],
+        }
+    }
+
     pub fn from_u32(value: u32) -> Option<Command> {
         [
             Command::Initialize,
@@ -274,4 +293,43 @@ pub mod settings {
     pub const MAX_LISTENERS: usize = 1;
     /// Initial slice length of a publisher (f64); the segment grows as needed (power of two).
     pub const INITIAL_SLICE_LEN: usize = 4096;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Command, Role};
+
+    /// The "read by" column of PROTOCOL.md §3; Abort and anything unlisted go to both peers.
+    #[test]
+    fn readers_follow_the_message_table() {
+        use Command::*;
+        use Role::*;
+        let table: &[(Role, Command, &[Role])] = &[
+            (Structure, Initialize, &[Fluid, Coupler]),
+            (Fluid, Initialize, &[Coupler]),
+            (Coupler, Iterate, &[Fluid]),
+            (Fluid, Iterate, &[Structure, Coupler]),
+            (Structure, Iterate, &[Coupler]),
+            (Coupler, AcceptStep, &[Fluid, Structure]),
+            (Structure, AcceptStep, &[Fluid, Coupler]),
+            (Fluid, AcceptStep, &[Coupler]),
+            (Coupler, Finish, &[Fluid, Structure]),
+            (Fluid, Finish, &[Coupler]),
+            (Structure, Finish, &[Coupler]),
+        ];
+        for (sender, command, readers) in table {
+            let mut got = command.readers(*sender).to_vec();
+            let mut want = readers.to_vec();
+            got.sort_by_key(|r| *r as u32);
+            want.sort_by_key(|r| *r as u32);
+            assert_eq!(got, want, "{sender:?} {command:?}");
+        }
+        for sender in [Coupler, Fluid, Structure] {
+            let mut both = sender.peers().to_vec();
+            let mut got = Abort.readers(sender).to_vec();
+            both.sort_by_key(|r| *r as u32);
+            got.sort_by_key(|r| *r as u32);
+            assert_eq!(got, both, "Abort from {sender:?}");
+        }
+    }
 }
