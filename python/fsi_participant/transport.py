@@ -18,7 +18,7 @@ import iceoryx2 as iox2
 from .wire import (
     HEADER_BYTES, INITIAL_SLICE_LEN, MAX_LISTENERS, MAX_NODES, MAX_NOTIFIERS, MAX_PUBLISHERS,
     MAX_SUBSCRIBERS, PROTOCOL_VERSION, SUBSCRIBER_BORROWED, SUBSCRIBER_BUFFER, Command,
-    FsiHeader, Role, Status, status_name,
+    FsiHeader, Role, Status, readers, status_name,
 )
 
 POLL = 0.1           # s: longest timed wait
@@ -318,7 +318,7 @@ class Endpoint:
         return h
 
     def send(self, header, payload=None):
-        """Loans a slice, writes the payload into it, sets the header, sends, wakes both peers."""
+        """Loans a slice, writes the payload into it, sets the header, sends, wakes its readers."""
         data = np.zeros(0) if payload is None else np.ascontiguousarray(payload, np.float64).ravel()
         sample = self.publisher.loan_slice_uninit(int(data.size))
         if data.size:
@@ -327,7 +327,10 @@ class Endpoint:
             view[:] = data
         ctypes.memmove(sample.user_header_ptr, ctypes.byref(header), HEADER_BYTES)
         sample.assume_init().send()
-        for peer in self.peers.values():
+        woken = readers(header.sender, header.command)
+        for role, peer in self.peers.items():
+            if role not in woken:
+                continue  # it drops this message: waking it would only take a core
             try:
                 peer.notifier.notify()
             except Exception:

@@ -26,6 +26,22 @@ class Command(enum.IntEnum):
     ABORT = 5
 
 
+def readers(sender, command):
+    """The roles that read `command` from `sender` (PROTOCOL.md §3, "read by"): only these
+    are woken; an Abort, and anything unlisted, wakes both peers."""
+    c, f, s = Role.COUPLER, Role.FLUID, Role.STRUCTURE
+    table = {
+        (c, Command.ITERATE): (f,),
+        (f, Command.INITIALIZE): (c,), (f, Command.ACCEPT_STEP): (c,),
+        (s, Command.ITERATE): (c,),
+        (f, Command.ITERATE): (s, c),
+        (s, Command.INITIALIZE): (f, c), (s, Command.ACCEPT_STEP): (f, c),
+        (f, Command.FINISH): (c,), (s, Command.FINISH): (c,),
+    }
+    return table.get((Role(sender), Command(command)),
+                     tuple(r for r in Role if r != Role(sender)))
+
+
 class Status(enum.IntEnum):
     OK = 0
     VERSION_MISMATCH = 1

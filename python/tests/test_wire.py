@@ -5,7 +5,7 @@ import unittest
 import numpy as np
 
 from fsi_participant import Declaration, Failure, FsiHeader, Status
-from fsi_participant.wire import HEADER_BYTES, MESSAGE_BYTES
+from fsi_participant.wire import HEADER_BYTES, MESSAGE_BYTES, Command, Role, readers
 
 
 class HeaderLayout(unittest.TestCase):
@@ -59,6 +59,22 @@ class DeclarationEncoding(unittest.TestCase):
             Declaration(np.zeros((3, 2)), [1.0, 1.0], [0, 0, 0])
         with self.assertRaises(ValueError):
             Declaration(np.zeros((3, 4)), [1.0] * 3, [0] * 3)
+
+
+class Readers(unittest.TestCase):
+    def test_only_the_readers_of_section_3_are_woken(self):
+        c, f, s = Role.COUPLER, Role.FLUID, Role.STRUCTURE
+        table = {
+            (s, Command.INITIALIZE): {f, c}, (f, Command.INITIALIZE): {c},
+            (c, Command.ITERATE): {f}, (f, Command.ITERATE): {s, c}, (s, Command.ITERATE): {c},
+            (c, Command.ACCEPT_STEP): {f, s}, (s, Command.ACCEPT_STEP): {f, c},
+            (f, Command.ACCEPT_STEP): {c}, (c, Command.FINISH): {f, s},
+            (f, Command.FINISH): {c}, (s, Command.FINISH): {c},
+        }
+        for (sender, command), woken in table.items():
+            self.assertEqual(set(readers(sender, command)), woken, (sender, command))
+        for sender in Role:
+            self.assertEqual(set(readers(sender, Command.ABORT)), set(Role) - {sender})
 
 
 if __name__ == "__main__":
