@@ -12,7 +12,8 @@
 //!   rows, the PPE solve and the body.
 //! * [`FluidSolver::accept`]: the projection of every fluid particle with the last
 //!   iteration's pressure, the walls' impermeability, direct forcing (eqs. 23–24), the
-//!   position update (eq. 22) and shifting.
+//!   position update (eq. 22), the density-invariance correction of the positions and
+//!   shifting.
 //!
 //! [`FluidSolver::step`] chains both for fluid-only runs.
 //!
@@ -294,6 +295,13 @@ impl<const D: usize> FluidSolver<D> {
 
         let timer = self.timing.start();
         self.advance_fluid(&frame); // eqs. 22, 24 (fluid)
+        let correction = self
+            .density_correction(&mut frame)
+            .map_err(|e| self.diagnose(e, Some(&frame)))?;
+        let nf = self.particles.fluid_count;
+        for (x, dx) in self.particles.position[..nf * D].iter_mut().zip(&correction) {
+            *x += dx;
+        }
         self.impose_body(velocities, positions, volumes, &frame.pressure); // eq. 24 (bodies)
         self.shift(&frame);
         self.time = info.time;

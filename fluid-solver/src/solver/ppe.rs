@@ -66,7 +66,8 @@ impl<const D: usize> FluidSolver<D> {
     }
 
     /// The part of the PPE right-hand side that does not depend on the body velocities:
-    /// ρ/Δt ⟨∇·u*⟩ on interior fluid rows — wall neighbours with the predicted velocity of
+    /// ρ/Δt ⟨∇·u*⟩ on interior fluid rows (the density-invariance term is solved apart, see
+    /// [`FluidSolver::density_correction`]) — wall neighbours with the predicted velocity of
     /// `WallFrame::predicted_velocity`, body neighbours with v + Δt g — minus the Neumann
     /// gravity terms Σ_body a_ij ρ g · r_ij; the walls' hydrostatic extrapolation terms.
     pub(super) fn ppe_source(
@@ -112,8 +113,7 @@ impl<const D: usize> FluidSolver<D> {
                 let xj = particles.x(j);
                 rho * (0..D).map(|a| g[a] * (xj[a] - xi[a])).sum::<f64>()
             });
-            *out = rho / dt * divergence - known
-                + self.density_invariance(neighbours, free_surface, i, dt);
+            *out = rho / dt * divergence - known;
         });
         if let Some(walls) = walls {
             for (w, out) in rest[..start - nf].iter_mut().enumerate() {
@@ -131,7 +131,8 @@ impl<const D: usize> FluidSolver<D> {
     /// counted by its particles, goes with it. The term pushes crowded particles apart and
     /// draws spread ones together, a fraction α of the error per step. In the free-surface
     /// band σ is truncated and next to a body it counts the fictitious particles' own
-    /// lattice, so those rows keep ρ/Δt ∇·u* alone.
+    /// lattice, so those rows keep ρ/Δt ∇·u* alone. It is the source of the positional
+    /// correction of [`FluidSolver::density_correction`], not a term of the velocity PPE.
     fn density_invariance(
         &self,
         neighbours: &Neighbours,
@@ -158,6 +159,74 @@ impl<const D: usize> FluidSolver<D> {
             sigma += particles.volume[j] * kernel.value(r);
         }
         alpha * self.settings.rest_density * (1.0 - sigma / reference) / (dt * dt)
+    }
+
+    /// The density-invariance correction of the positions after the position update: the
+    /// PPE matrix of the step solved once more with the density-invariance term alone as
+    /// its source (zero on every other row, walls extrapolating without a head), and every
+    /// fluid particle moved by δx_i = −Δt²/ρ ⟨∇p_α⟩_i; the velocities are left alone.
+    /// Returns δx (`fluid × D`), all zero when α = 0 or no row has a source.
+    ///
+    /// The term used to sit in the right-hand side of the velocity PPE (Asai et al.'s
+    /// form): it then moves the particles by the same δx in the step, but as a velocity
+    /// that they keep, and that kinetic energy is not paid for — the drift it undoes
+    /// never took any from the flow. Measured in the dam break at 40 across
+    /// (`docs/free-surface-stability.md` §2): the projection, which can only remove kinetic
+    /// energy in the continuum, added +0.6 % of the initial energy by T = 1.5 with the term
+    /// and took −0.7 % without it; with the correction on the positions the energy's
+    /// largest rise to T = 1.5 fell from +0.98–1.00 % to +0.60–0.61 % (five runs each).
+    pub(super) fn density_correction(
+        &mut self,
+        frame: &mut StepFrame<D>,
+    ) -> Result<Vec<f64>, FluidError> {
+        let nf = self.particles.fluid_count;
+        let start = self.particles.fictitious_start();
+        let dt = frame.dt;
+        let mut rhs = vec![0.0; frame.matrix.size()];
+        if self.settings.density_relaxation > 0.0 {
+            let (neighbours, free) = (&frame.neighbours, &frame.free_surface);
+            rhs[..nf].par_iter_mut().enumerate().for_each(|(i, out)| {
+                if !free[i] {
+                    *out = self.density_invariance(neighbours, free, i, dt);
+                }
+            });
+        }
+        if rhs.iter().all(|&b| b == 0.0) {
+            return Ok(vec![0.0; nf * D]);
+        }
+        let timer = self.timing.start();
+        let mut correction = vec![0.0; rhs.len()];
+        // The round-off floor of `solve_pressure`: a residual below it moves nothing.
+        let floor = self.settings.rest_density * ROUNDOFF_SPEED / (dt * dt)
+            * (rhs.len() as f64).sqrt();
+        let context = SolveContext {
+            step: frame.step,
+            iteration: frame.iterations.saturating_sub(1),
+            floor,
+        };
+        frame
+            .solver
+            .as_mut()
+            .expect("the step's PPE solver")
+            .solve(&frame.matrix, &rhs, &mut correction, context)?;
+        check_finite(&correction, frame.step, context.iteration, "density correction", 1)?;
+        self.timing.stop(Stage::PressureSolve, timer);
+        let rho = self.settings.rest_density;
+        let operators = &frame.operators;
+        let neighbours = &frame.neighbours;
+        Ok((0..nf)
+            .into_par_iter()
+            .flat_map_iter(|i| {
+                let gradient = operators.gradient(neighbours, i, |j| {
+                    if j < start {
+                        correction[j] - correction[i]
+                    } else {
+                        0.0
+                    }
+                });
+                (0..D).map(move |a| -dt * dt / rho * gradient[a])
+            })
+            .collect())
     }
 
     /// The full right-hand side for body accelerations `acceleration`: the base plus, on

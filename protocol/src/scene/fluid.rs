@@ -270,11 +270,13 @@ pub struct Fluid {
     #[serde(default = "default_shifting_coefficient")]
     #[schemars(range(min = 0.0, max = 10.0))]
     pub shifting_coefficient: f64,
-    /// Relaxation coefficient α of the density-invariance term of the PPE source (Asai et
-    /// al. 2012): ρ/Δt ∇·u* + α ρ (1 − σ/σ⁰)/Δt² on interior rows, σ the kernel-summation
-    /// number density and σ⁰ its lattice value. It returns the volume that the divergence-
-    /// free projection loses to drift (a dam break lost 5 % in 0.25 s without it). In
-    /// [0, 1]; 0 turns it off. Default 0.01.
+    /// Relaxation coefficient α of the density-invariance term (Asai et al. 2012), α ρ (1 −
+    /// σ/σ⁰)/Δt² on interior rows, σ the kernel-summation number density and σ⁰ its
+    /// lattice value. After the position update the step's PPE matrix is solved again with
+    /// this term alone as its source and the particles are moved by −Δt²/ρ ∇p_α, their
+    /// velocities untouched. It returns the volume that the divergence-free projection
+    /// loses to drift (a dam break lost 5 % in 0.25 s without it). In [0, 1]; 0 turns it
+    /// off. Default 0.01.
     #[serde(default = "default_density_relaxation")]
     #[schemars(range(min = 0.0, max = 1.0))]
     pub density_relaxation: f64,
