@@ -47,6 +47,9 @@ pub(super) struct StepFrame<const D: usize> {
     pub recycler: Recycler,
 }
 
+/// cos 45°: a wall particle whose normal is within 45° of gravity is part of a floor.
+pub(super) const FLOOR_COSINE: f64 = std::f64::consts::FRAC_1_SQRT_2;
+
 impl<const D: usize> FluidSolver<D> {
     /// Builds the step's frozen data from xⁿ, uⁿ (first coupling iteration of a step).
     pub(super) fn begin_step(&mut self, step: u64, dt: f64) -> Result<StepFrame<D>, FluidError> {
@@ -133,11 +136,19 @@ impl<const D: usize> FluidSolver<D> {
     /// neighbourhood of a free-surface particle the SPH(2) fit extrapolates: next to a wall
     /// above the water its gradient's response to the particle's own pressure points out
     /// of the liquid, which turns the surface's restoring force into a negative stiffness
-    /// (`docs/free-surface-stability.md`). A free-surface particle's operators leave out
-    /// its wall neighbours: it has p = 0 and no PPE row, and the wall pressures extrapolated
-    /// from the liquid below (a hydrostatic continuation, negative above the water) held it
-    /// to the wall by suction or pushed it off; it meets walls only through the contact
-    /// condition of `stages/walls.rs`. A fluid particle left without any operator is free.
+    /// (`docs/free-surface-stability.md`). A free-surface particle's operators take the
+    /// wall particles under the liquid (floors: wall normal within 45° of gravity) and
+    /// leave out the others; in its pressure gradient a floor particle enters with
+    /// max(p_w, 0) (`projection.rs`), so the floor bears a free particle by the pressure
+    /// extrapolated from the liquid on it but never holds it by suction. Without them a
+    /// free particle met floors only through the kinematic contact condition of
+    /// `stages/walls.rs`, which stops it but does not lift it: the sheet at the tip of a
+    /// dam break was squashed to 0.02–0.4 d above the floor and threw particles off when
+    /// they left the surface. Side walls stay out: there the extrapolation is a
+    /// hydrostatic continuation along the wall, negative above the water, which held the
+    /// particle by suction or pushed it off (with every wall in, the sloshing tank at
+    /// d = 20 mm failed at t = 3 s). Free particles meet side walls only through the contact
+    /// condition. A fluid particle left without any operator is free.
     fn build_operators(
         &mut self,
         neighbours: &Neighbours,
@@ -156,6 +167,19 @@ impl<const D: usize> FluidSolver<D> {
                         .any(|&j| (j as usize) < nf && free_surface[j as usize])
             })
             .collect();
+        // Wall particles under the liquid (normal within 45° of gravity): the only ones a
+        // free-surface particle takes as neighbours.
+        let g = self.gravity();
+        let g_norm = g.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let floor_like: Vec<bool> = match (&self.stages.walls, g_norm > 0.0) {
+            (Some(walls), true) => (0..particles.wall_count)
+                .map(|w| {
+                    let n = walls.normal::<D>(w);
+                    (0..D).map(|a| n[a] * g[a]).sum::<f64>() > FLOOR_COSINE * g_norm
+                })
+                .collect(),
+            _ => Vec::new(),
+        };
         let operators = Operators::build(
             self.stencil(neighbours),
             self.settings.conditioning_floor,
@@ -164,7 +188,10 @@ impl<const D: usize> FluidSolver<D> {
                 Kind::Fluid if band[i] => Order::First,
                 _ => Order::Second,
             },
-            |i, j| !(i < nf && free_surface[i] && particles.kind[j] == Kind::Wall),
+            |i, j| {
+                !(i < nf && free_surface[i] && particles.kind[j] == Kind::Wall)
+                    || floor_like.get(j - nf).copied().unwrap_or(false)
+            },
         );
         for (flag, order) in free_surface.iter_mut().zip(&operators.order) {
             *flag |= *order == Order::None;

@@ -17,7 +17,11 @@ impl<const D: usize> FluidSolver<D> {
     }
 
     /// Eq. 20 for fluid particle `i`: u** = u* − Δt/ρ ⟨∇p⟩ over fluid and wall neighbours,
-    /// with the Neumann extension p_j − p_i = ρ (g − a_j) · r_ij on body neighbours.
+    /// with the Neumann extension p_j − p_i = ρ (g − a_j) · r_ij on body neighbours. On a
+    /// free-surface particle a floor neighbour's pressure enters as max(p_w, 0): the floor
+    /// can push it off but not pull it (`frame.rs`, `build_operators`). Other wall
+    /// neighbours (of particles released to the surface after the operators were built,
+    /// `release_tension`) keep p_w as it is.
     pub(super) fn projected_velocity(
         &self,
         frame: &StepFrame<D>,
@@ -29,7 +33,19 @@ impl<const D: usize> FluidSolver<D> {
         let (rho, g, dt) = (self.settings.rest_density, self.gravity(), frame.dt);
         let pressure = &frame.pressure;
         let xi = particles.x(i);
+        let nf = particles.fluid_count;
+        let free = i < nf && frame.free_surface[i];
+        let g_norm = g.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let floor = |j: usize| {
+            self.stages.walls.as_ref().is_some_and(|walls| {
+                let n = walls.normal::<D>(j - nf);
+                (0..D).map(|a| n[a] * g[a]).sum::<f64>() > super::frame::FLOOR_COSINE * g_norm
+            })
+        };
         let gradient = frame.operators.gradient(&frame.neighbours, i, |j| {
+            if free && j >= nf && j < start && floor(j) {
+                return pressure[j].max(0.0) - pressure[i];
+            }
             if j < start {
                 return pressure[j] - pressure[i];
             }
