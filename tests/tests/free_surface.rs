@@ -195,10 +195,10 @@ fn check_dam_break(
 }
 
 /// Dam break, square column, 40 particles across: the front against Martin & Moyce, the
-/// volume within 2 % to T = 3 (0.9–1.4 % measured), the energy within 1.5 % of its initial
-/// value to T = 1.5 (+0.60–0.61 % measured since the density-invariance term corrects the
-/// positions rather than the velocities; +0.9–1.0 % before). Issue #10 asks for 1 % for
-/// the energy to T = 3; not met yet (tip events after T = 1.6).
+/// volume within 2 % to T = 3 (1.1–1.5 % measured), the energy within 1.5 % of its initial
+/// value to T = 1.5 (+0.52–0.53 % measured; +0.9–1.0 % before the density-invariance term
+/// corrected the positions and floors bore free-surface particles). Issue #10 asks for
+/// 1 % for the energy to T = 3; not met in every run yet (tip events after T = 2.7).
 #[test]
 fn dam_break_front_follows_martin_and_moyce() {
     let (surge, rows) = dam_break(40);
