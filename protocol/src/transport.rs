@@ -307,6 +307,40 @@ fn dead_nodes_of_run(run_id: &str) -> Vec<String> {
         .collect()
 }
 
+/// Shared-memory segments (`/dev/shm/iox2_*`) of zero size older than this were left by a
+/// process killed between creating the segment and sizing it.
+const ABORTED_SEGMENT_AGE: Duration = Duration::from_millis(500);
+
+/// Removes the empty iceoryx2 segments that a process killed inside iceoryx2's creation of
+/// a port left behind. iceoryx2 0.10's cleanup of the dead node opens each of its segments
+/// and, for one of size zero, waits without end for the creator to size it (measured: the
+/// coupler hung in `try_cleanup_dead_nodes` after the structure was killed 0.2 s into its
+/// start-up, in `dynamic_storage::posix_shared_memory::open`). A live creator sizes its
+/// segment right after creating it, so an empty one older than half a second is dead in any
+/// run. Called before every cleanup of dead nodes. Returns how many were removed.
+pub fn remove_aborted_segments() -> usize {
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return 0;
+    };
+    let now = std::time::SystemTime::now();
+    let mut removed = 0;
+    for entry in entries.flatten() {
+        if !entry.file_name().to_string_lossy().starts_with("iox2_") {
+            continue;
+        }
+        let Ok(meta) = entry.metadata() else { continue };
+        let old = meta
+            .modified()
+            .ok()
+            .and_then(|m| now.duration_since(m).ok())
+            .is_some_and(|age| age > ABORTED_SEGMENT_AGE);
+        if meta.len() == 0 && old && std::fs::remove_file(entry.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
+}
+
 /// Removes the stale resources (shared memory, node files) of the dead nodes of run
 /// `run_id`, as a launcher does after its processes have exited: a process killed after its
 /// peers had left has nobody to clean up after it. A dead node without a name (a process
@@ -316,6 +350,7 @@ fn dead_nodes_of_run(run_id: &str) -> Vec<String> {
 pub fn remove_stale_nodes_of_run(run_id: &str) -> (Vec<String>, Vec<String>) {
     quiet_iceoryx();
     let (mut removed, mut failed) = (Vec::new(), Vec::new());
+    remove_aborted_segments();
     for (name, view) in dead_nodes(run_id, true) {
         match view.try_remove_stale_resources() {
             Ok(()) => removed.push(name),
@@ -357,6 +392,7 @@ impl Endpoint {
         // Installs iceoryx2's SIGINT/SIGTERM handler now, so that a signal is seen in waits.
         let _ = node.wait(Duration::ZERO);
         if !stale.is_empty() {
+            remove_aborted_segments();
             let _ = node.try_cleanup_dead_nodes();
             let left = dead_nodes_of_run(names.run_id());
             tracing::warn!(
@@ -537,6 +573,7 @@ impl Endpoint {
             }
             polls += 1;
             if polls.is_multiple_of(10) {
+                remove_aborted_segments();
                 let _ = self.node.try_cleanup_dead_nodes();
             }
             std::thread::sleep(Duration::from_millis(5));
@@ -710,6 +747,7 @@ impl Endpoint {
     /// Reports a peer whose process is gone. Dead nodes are cleaned up on the way, which also
     /// removes their stale shared memory.
     pub fn check_peers(&self) -> Result<(), TransportError> {
+        remove_aborted_segments();
         let _ = self.node.try_cleanup_dead_nodes();
         for peer in &self.peers {
             if !peer.departed && peer.data.dynamic_config().number_of_publishers() == 0 {

@@ -323,6 +323,19 @@ pub fn json_number(path: &Path, key: &str) -> f64 {
 /// attributes to a node nor removes, and their names do not carry the run id. Returns how
 /// many appeared.
 pub fn assert_no_stale_resources(run_id: &str, before: &[String]) -> usize {
+    assert_no_stale_resources_but_creation(run_id, before, false)
+}
+
+/// As [`assert_no_stale_resources`]; with `in_creation` (the run was killed during its
+/// start-up) an event service's management segment in `/dev/shm` (`….event_mgmt`) is counted
+/// with the marker files instead of failing: iceoryx2 0.10 writes it before the service's
+/// static configuration, so a kill between the two leaves a segment that no node owns and
+/// whose name does not carry the service (seen once in about 150 start-up kills).
+pub fn assert_no_stale_resources_but_creation(
+    run_id: &str,
+    before: &[String],
+    in_creation: bool,
+) -> usize {
     let deadline = Instant::now() + Duration::from_secs(3);
     loop {
         let nodes = nodes_of_run(run_id);
@@ -330,9 +343,9 @@ pub fn assert_no_stale_resources(run_id: &str, before: &[String]) -> usize {
             .into_iter()
             .filter(|e| !before.contains(e))
             .collect();
-        let (markers, shared): (Vec<_>, Vec<_>) = new
-            .into_iter()
-            .partition(|e| e.starts_with("/tmp/iceoryx2/"));
+        let (markers, shared): (Vec<_>, Vec<_>) = new.into_iter().partition(|e| {
+            e.starts_with("/tmp/iceoryx2/") || (in_creation && e.ends_with(".event_mgmt"))
+        });
         if nodes.is_empty() && shared.is_empty() {
             return markers.len();
         }

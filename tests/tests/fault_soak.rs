@@ -20,8 +20,9 @@
 //! start-up timeout, naming it). NaN and wrong-length buffers are in `wire_checks.rs`.
 
 use fsi_tests::harness::{
-    Outcome, assert_no_stale_resources, bin, csv_rows_so_far, read_csv, repo_root, serial,
-    shm_entries, signal, start_real_roles, start_real_run, wait_all, wait_until,
+    Outcome, assert_no_stale_resources, assert_no_stale_resources_but_creation, bin,
+    csv_rows_so_far, read_csv, repo_root, serial, shm_entries, signal, start_real_roles,
+    start_real_run, wait_all, wait_until,
 };
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -118,7 +119,7 @@ fn thirty_random_kills_of_the_real_processes_are_each_detected_within_3_s() {
     let roles = ["coupler", "fluid", "structure"];
     let mut detection: Vec<(Phase, &str, f64)> = Vec::new();
     // Files of nodes or services whose creation a start-up kill interrupted (see
-    // assert_no_stale_resources).
+    // assert_no_stale_resources_but_creation).
     let mut partial_nodes = 0;
     for trial in 0..TRIALS {
         let phase = [Phase::StartUp, Phase::Running, Phase::Finishing][trial % 3];
@@ -191,11 +192,12 @@ fn thirty_random_kills_of_the_real_processes_are_each_detected_within_3_s() {
         }
         // No node of the run and no shared memory; small files of a half-created node or
         // service (a kill inside iceoryx2's creation, or a cleanup of one) are counted.
-        partial_nodes += assert_no_stale_resources(&run_id, &before);
+        partial_nodes +=
+            assert_no_stale_resources_but_creation(&run_id, &before, phase == Phase::StartUp);
         detection.push((phase, victim, slowest));
     }
     println!(
-        "the kills left {partial_nodes} file(s) of half-created nodes or services in /tmp/iceoryx2 (no shared memory)"
+        "the kills left {partial_nodes} file(s) of half-created nodes or services (markers in /tmp/iceoryx2, or an event segment of a start-up kill)"
     );
     for phase in [Phase::StartUp, Phase::Running, Phase::Finishing] {
         let times: Vec<f64> = detection
