@@ -195,14 +195,15 @@ fn check_dam_break(
 }
 
 /// Dam break, square column, 40 particles across: the front against Martin & Moyce, the
-/// volume within 2 % to T = 3 (1.1–1.5 % measured), the energy within 1.5 % of its initial
-/// value to T = 1.5 (+0.52–0.53 % measured; +0.9–1.0 % before the density-invariance term
-/// corrected the positions and floors bore free-surface particles). Issue #10 asks for
-/// 1 % for the energy to T = 3; not met in every run yet (tip events after T = 2.7).
+/// volume within 2 % to T = 3 (1.1–1.5 % measured), the energy within issue #10's 1 % of
+/// its initial value to T = 1.5 (+0.52–0.53 % measured over five time steps 1.98–2.02e-4 s;
+/// +0.9–1.0 % before the density-invariance term corrected the positions and floors bore
+/// free-surface particles, which this bound now fails). The issue asks for 1 % to T = 3;
+/// not met in every run yet (tip events after T = 2.7 in two of five).
 #[test]
 fn dam_break_front_follows_martin_and_moyce() {
     let (surge, rows) = dam_break(40);
-    check_dam_break(40, &surge, &rows, 0.02, 0.015);
+    check_dam_break(40, &surge, &rows, 0.02, 0.01);
 }
 
 /// Full resolution (by hand: `cargo test --release -p fsi-tests --test free_surface --
