@@ -299,7 +299,10 @@ impl<const D: usize> FluidSolver<D> {
             .density_correction(&mut frame)
             .map_err(|e| self.diagnose(e, Some(&frame)))?;
         let nf = self.particles.fluid_count;
-        for (x, dx) in self.particles.position[..nf * D].iter_mut().zip(&correction) {
+        for (x, dx) in self.particles.position[..nf * D]
+            .iter_mut()
+            .zip(&correction)
+        {
             *x += dx;
         }
         self.impose_body(velocities, positions, volumes, &frame.pressure); // eq. 24 (bodies)

@@ -197,8 +197,8 @@ impl<const D: usize> FluidSolver<D> {
         let timer = self.timing.start();
         let mut correction = vec![0.0; rhs.len()];
         // The round-off floor of `solve_pressure`: a residual below it moves nothing.
-        let floor = self.settings.rest_density * ROUNDOFF_SPEED / (dt * dt)
-            * (rhs.len() as f64).sqrt();
+        let floor =
+            self.settings.rest_density * ROUNDOFF_SPEED / (dt * dt) * (rhs.len() as f64).sqrt();
         let context = SolveContext {
             step: frame.step,
             iteration: frame.iterations.saturating_sub(1),
@@ -209,7 +209,13 @@ impl<const D: usize> FluidSolver<D> {
             .as_mut()
             .expect("the step's PPE solver")
             .solve(&frame.matrix, &rhs, &mut correction, context)?;
-        check_finite(&correction, frame.step, context.iteration, "density correction", 1)?;
+        check_finite(
+            &correction,
+            frame.step,
+            context.iteration,
+            "density correction",
+            1,
+        )?;
         self.timing.stop(Stage::PressureSolve, timer);
         let rho = self.settings.rest_density;
         let operators = &frame.operators;
