@@ -125,15 +125,8 @@ pub fn start_real_run(tag: &str, scene: &Path, sets: &[String]) -> (String, Path
 /// Runs the three real processes on `scene` with `sets` and waits for them (watchdog
 /// `timeout`).
 pub fn real_run(tag: &str, scene: &Path, sets: &[String], timeout: Duration) -> Finished {
-    let (run_id, out, mut processes) = start_real_run(tag, scene, sets);
-    let mut outcomes = wait_all(&mut processes, timeout).into_iter();
-    Finished {
-        run_id,
-        out,
-        coupler: outcomes.next().expect("coupler"),
-        fluid: outcomes.next().expect("fluid"),
-        structure: outcomes.next().expect("structure"),
-    }
+    let (run_id, out, processes) = start_real_run(tag, scene, sets);
+    Finished::wait(run_id, out, processes, timeout)
 }
 
 /// `summary.json`'s `stability` report of a finished run (coupler/src/stability.rs).
@@ -460,6 +453,23 @@ pub struct Finished {
 }
 
 impl Finished {
+    /// Waits for the coupler, fluid and structure `processes` (in that order) of a run.
+    pub fn wait(
+        run_id: String,
+        out: PathBuf,
+        mut processes: Vec<Process>,
+        timeout: Duration,
+    ) -> Finished {
+        let mut outcomes = wait_all(&mut processes, timeout).into_iter();
+        Finished {
+            run_id,
+            out,
+            coupler: outcomes.next().expect("coupler"),
+            fluid: outcomes.next().expect("fluid"),
+            structure: outcomes.next().expect("structure"),
+        }
+    }
+
     pub fn all_succeeded(&self) -> bool {
         self.coupler.success() && self.fluid.success() && self.structure.success()
     }
@@ -541,15 +551,8 @@ impl ModelRun {
 
     /// Starts the run and waits for it (watchdog: 60 s).
     pub fn run(&self, tag: &str) -> Finished {
-        let (run_id, out, mut processes) = self.start(tag);
-        let mut outcomes = wait_all(&mut processes, Duration::from_secs(60)).into_iter();
-        Finished {
-            run_id,
-            out,
-            coupler: outcomes.next().expect("coupler"),
-            fluid: outcomes.next().expect("fluid"),
-            structure: outcomes.next().expect("structure"),
-        }
+        let (run_id, out, processes) = self.start(tag);
+        Finished::wait(run_id, out, processes, Duration::from_secs(60))
     }
 }
 
