@@ -347,6 +347,14 @@ pub fn remove_aborted_segments() -> usize {
 /// killed while iceoryx2 was creating its node) cannot be told apart by run and is removed
 /// too: dead is dead. Returns the names removed and those that could not be (e.g. missing
 /// permissions).
+///
+/// Then, if no process of the run is alive, the run's services that are still there are
+/// removed as well: a process killed while it closed the last handle of a service (after
+/// iceoryx2 0.10 deregistered its node from the service, before it removed the service's
+/// files) leaves a service that no node is registered with, so no cleanup of dead nodes
+/// finds it (seen once in about 300 kills: the fluid's wake service, its static config and
+/// its `….dynamic` segment). Services are named after the run (`fsi/<run>/…`), so only this
+/// run's are touched.
 pub fn remove_stale_nodes_of_run(run_id: &str) -> (Vec<String>, Vec<String>) {
     quiet_iceoryx();
     let (mut removed, mut failed) = (Vec::new(), Vec::new());
@@ -355,6 +363,71 @@ pub fn remove_stale_nodes_of_run(run_id: &str) -> (Vec<String>, Vec<String>) {
         match view.try_remove_stale_resources() {
             Ok(()) => removed.push(name),
             Err(_) => failed.push(name),
+        }
+    }
+    if !any_node_of_run_alive(run_id) {
+        let (services, unremovable) = remove_orphaned_services_of_run(run_id);
+        removed.extend(services);
+        failed.extend(unremovable);
+    }
+    (removed, failed)
+}
+
+/// Whether a node of run `run_id` is alive (or cannot be told dead).
+fn any_node_of_run_alive(run_id: &str) -> bool {
+    use iceoryx2::node::NodeView;
+    let prefix = format!("fsi-{run_id}-");
+    let mut alive = false;
+    let _ = Node::<Ipc>::list(Config::global_config(), |state| {
+        let name = match &state {
+            NodeState::Alive(view) => view.details().as_ref().map(|d| d.name().to_string()),
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => None,
+            NodeState::Dead(_) => return CallbackProgression::Continue,
+        };
+        // A node whose name cannot be read might be this run's: keep its services.
+        alive |= name.is_none_or(|n| n.starts_with(&prefix));
+        CallbackProgression::Continue
+    });
+    alive
+}
+
+/// Removes the services named after run `run_id` (`fsi/<run>/…`). Only to be called when
+/// no process of the run is alive. Returns the services removed and those that could not be.
+fn remove_orphaned_services_of_run(run_id: &str) -> (Vec<String>, Vec<String>) {
+    let prefix = format!("fsi/{run_id}/");
+    let mut services = Vec::new();
+    let _ = <ipc::Service as iceoryx2::service::Service>::list(Config::global_config(), |s| {
+        let name = s.static_details.name();
+        if name.as_str().starts_with(&prefix) {
+            use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as Static;
+            let pattern = match s.static_details.messaging_pattern() {
+                Static::PublishSubscribe(_) => MessagingPattern::PublishSubscribe,
+                Static::Event(_) => MessagingPattern::Event,
+                Static::RequestResponse(_) => MessagingPattern::RequestResponse,
+                Static::Blackboard(_) => MessagingPattern::Blackboard,
+                _ => return CallbackProgression::Continue,
+            };
+            services.push((name.clone(), pattern));
+        }
+        CallbackProgression::Continue
+    });
+    let (mut removed, mut failed) = (Vec::new(), Vec::new());
+    if services.is_empty() {
+        return (removed, failed);
+    }
+    let mut config = Config::global_config().clone();
+    config.global.node.cleanup_dead_nodes_on_creation = false;
+    config.global.node.cleanup_dead_nodes_on_destruction = false;
+    let Ok(node) = NodeBuilder::new().config(&config).create::<Ipc>() else {
+        failed.extend(services.iter().map(|(n, _)| format!("service {n}")));
+        return (removed, failed);
+    };
+    for (name, pattern) in services {
+        // SAFETY: no process of the run is alive (checked by the caller), and the service
+        // names carry the run id, so no other process uses these services.
+        match unsafe { node.force_remove_service(&name, pattern) } {
+            Ok(_) => removed.push(format!("service {name}")),
+            Err(_) => failed.push(format!("service {name}")),
         }
     }
     (removed, failed)

@@ -1,7 +1,8 @@
 //! `fsi-cleanup RUN_ID`: removes what dead processes of a run left in shared memory.
 //!
 //! A process that dies is cleaned up by its surviving peers; one killed after both had left
-//! (e.g. during Finish) has no survivor. `scripts/run` calls this after every run. Prints
+//! (e.g. during Finish) has no survivor, and a service whose last user was killed while it
+//! closed the service belongs to no node at all. `scripts/run` calls this after every run. Prints
 //! what it removed (nothing if nothing was stale); exits 1 if something could not be removed.
 
 use std::process::ExitCode;
@@ -15,7 +16,7 @@ fn main() -> ExitCode {
     let (removed, failed) = protocol::transport::remove_stale_nodes_of_run(&run_id);
     if !removed.is_empty() {
         eprintln!(
-            "fsi-cleanup: removed the stale shared memory of {} dead process(es) of run `{run_id}`: {}",
+            "fsi-cleanup: removed what dead processes of run `{run_id}` left ({} node(s) or service(s)): {}",
             removed.len(),
             removed.join(", ")
         );
