@@ -14,7 +14,7 @@ pub(super) fn relax(tolerance: f64, floor: f64, rhs_norm: f64) -> f64 {
     }
 }
 
-pub(super) fn norm(v: &[f64]) -> f64 {
+pub(crate) fn norm(v: &[f64]) -> f64 {
     v.par_iter()
         .with_min_len(4096)
         .map(|a| a * a)

@@ -32,14 +32,14 @@ mod matrix;
 mod preconditioner;
 mod recycling;
 
-pub(crate) use krylov::distance;
+pub(crate) use krylov::{distance, norm};
 pub use matrix::SparseMatrix;
 pub use preconditioner::{CoarseCorrection, LaggedLu, Preconditioner};
 pub use recycling::Recycler;
 
 use crate::error::FluidError;
 use faer::linalg::solvers::Solve;
-use krylov::{bicgstab, gmres, norm, relax};
+use krylov::{bicgstab, gmres, relax};
 use preconditioner::{IncompleteLu, sparse_lu};
 use protocol::scene::fluid::PressureSolverKind;
 use serde::{Deserialize, Serialize};

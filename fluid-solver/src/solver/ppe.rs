@@ -21,6 +21,14 @@ use rayon::prelude::*;
 /// residual is round-off (see `solve_pressure`).
 const ROUNDOFF_SPEED: f64 = 1e-15;
 
+/// Relative residual to which the density-invariance correction's PPE is solved. The
+/// correction is a small drift repair of the positions: a residual of 1e-3 of its source
+/// changes it by about that fraction of itself (the tolerance the coupling iterations'
+/// increments are solved to, `fluid.pressure_increment_tolerance`). Solved to the velocity
+/// PPE's 1e-9 instead, it took three preconditioner applications per step (GMRES with the
+/// lagged LU, from zero) where one reaches 1e-3.
+const CORRECTION_TOLERANCE: f64 = 1e-3;
+
 impl<const D: usize> FluidSolver<D> {
     /// The factor 1/d² of the algebraic rows (p = 0, wall extrapolation): it brings them
     /// to the magnitude of the Laplacian rows (≈ 2D/d² on the diagonal), which keeps the
@@ -195,10 +203,14 @@ impl<const D: usize> FluidSolver<D> {
             return Ok(vec![0.0; nf * D]);
         }
         let timer = self.timing.start();
-        let mut correction = vec![0.0; rhs.len()];
-        // The round-off floor of `solve_pressure`: a residual below it moves nothing.
-        let floor =
+        // The last step's correction is the first guess: the density error drifts slowly.
+        let mut correction = std::mem::take(&mut self.last_correction);
+        correction.resize(rhs.len(), 0.0);
+        // The round-off floor of `solve_pressure` (a residual below it moves nothing), or
+        // CORRECTION_TOLERANCE of the source, whichever is larger.
+        let roundoff =
             self.settings.rest_density * ROUNDOFF_SPEED / (dt * dt) * (rhs.len() as f64).sqrt();
+        let floor = roundoff.max(CORRECTION_TOLERANCE * crate::pressure::norm(&rhs));
         let context = SolveContext {
             step: frame.step,
             iteration: frame.iterations.saturating_sub(1),
@@ -218,6 +230,8 @@ impl<const D: usize> FluidSolver<D> {
         )?;
         self.timing.stop(Stage::PressureSolve, timer);
         let rho = self.settings.rest_density;
+        self.last_correction = correction;
+        let correction = &self.last_correction;
         let operators = &frame.operators;
         let neighbours = &frame.neighbours;
         Ok((0..nf)
