@@ -206,6 +206,34 @@ fn dam_break_front_follows_martin_and_moyce() {
     check_dam_break(40, &surge, &rows, 0.02, 0.01);
 }
 
+/// The same dam break with the multigrid pressure preconditioner, to T = 1.5: a flow whose
+/// free surface moves and whose PPE changes shape every step (the multigrid's use case).
+/// The front against Martin & Moyce and the energy within 1 %, as with the lagged LU.
+#[test]
+fn dam_break_with_the_multigrid_preconditioner_follows_martin_and_moyce() {
+    let a = 0.05715;
+    let sets = [
+        format!("scene.spacing={}", a / 40.0),
+        "time.step=2.0e-4".to_string(),
+        "time.end=0.12".to_string(),
+        "fluid.pressure_solver=\"multigrid\"".to_string(),
+    ];
+    let (surge, rows) = surge("dam-break-40-multigrid", "dam-break.toml", &sets);
+    let worst = front_error("40 across, multigrid", &surge, 1.5);
+    let rise = energy_rise(&surge, &rows, 1.5);
+    println!(
+        "multigrid: front within {:.1} %, energy rise {:+.2} % to T = 1.5",
+        100.0 * worst,
+        100.0 * rise
+    );
+    assert!(
+        worst < 0.10,
+        "front off Martin & Moyce by {:.1} %",
+        100.0 * worst
+    );
+    assert!(rise < 0.01, "energy rose by {:.2} %", 100.0 * rise);
+}
+
 /// Full resolution (by hand: `cargo test --release -p fsi-tests --test free_surface --
 /// --ignored`, ~20 min): 40 and 80 across, each against Martin & Moyce, and within 3 % of
 /// each other for 0.8 ≤ T ≤ 3. The target of issue #10, not met yet: as the scene stands,

@@ -1,6 +1,6 @@
 //! Krylov solvers of the PPE: restarted GMRES with the lagged LU, BiCGSTAB with ILU(0).
 
-use super::preconditioner::{LaggedLu, Preconditioner};
+use super::preconditioner::{Lagged, Preconditioner};
 use super::{SolveContext, SolveReport, SolverOptions, SparseMatrix};
 use crate::error::FluidError;
 use rayon::prelude::*;
@@ -48,7 +48,7 @@ const GMRES_RESTART: usize = 30;
 /// ‖b − A x‖ / ‖b‖, recomputed whenever the Arnoldi estimate falls below the tolerance.
 pub(super) fn gmres(
     a: &SparseMatrix,
-    m: &LaggedLu,
+    m: &Lagged,
     b: &[f64],
     b_norm: f64,
     x: &mut [f64],

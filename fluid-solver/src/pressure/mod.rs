@@ -1,7 +1,7 @@
 //! The pressure Poisson equation (eq. 19): a non-symmetric sparse system, built and
 //! factorised (or preconditioned) once per step and solved once per coupling iteration.
 //!
-//! Three solvers, chosen by `fluid.pressure_solver`:
+//! Four solvers, chosen by `fluid.pressure_solver`:
 //! * [`PressureSolverKind::Lu`]: faer's sparse LU with partial pivoting. The CSR matrix of
 //!   the PPE is the CSC matrix of its transpose, so Aᵀ is factorised and Aᵀᵀ x = b solved.
 //! * [`PressureSolverKind::Bicgstab`]: BiCGSTAB with an ILU(0) preconditioner (right
@@ -18,6 +18,9 @@
 //!   single precision by default (`fluid.pressure_lu_single_precision`): the triangular
 //!   solves are memory-bound and twice as fast, and the lag, not the precision, limits
 //!   the preconditioner's quality.
+//! * [`PressureSolverKind::Multigrid`]: the same GMRES, preconditioned by one V-cycle of
+//!   smoothed-aggregation multigrid (`multigrid.rs`) of an earlier step's matrix, rebuilt
+//!   by the same rules. Set-up and V-cycle cost O(N), so it wins at large N.
 //!
 //! Every solve starts from the [`Recycler`] guess: the minimal-residual combination of
 //! the step's earlier solutions and the last steps' (re-imaged with this step's matrix).
@@ -29,12 +32,13 @@
 
 mod krylov;
 mod matrix;
+mod multigrid;
 mod preconditioner;
 mod recycling;
 
 pub(crate) use krylov::{distance, norm};
 pub use matrix::SparseMatrix;
-pub use preconditioner::{CoarseCorrection, LaggedLu, Preconditioner};
+pub use preconditioner::{CoarseCorrection, Lagged, LaggedKind, Preconditioner};
 pub use recycling::Recycler;
 
 use crate::error::FluidError;
@@ -62,12 +66,28 @@ pub struct SolverOptions {
     pub tolerance: f64,
     /// Krylov iteration limit per solve.
     pub max_iterations: usize,
-    /// `LaggedLu`: refactorise at the next step after a solve needed more iterations.
+    /// `LaggedLu`, `Multigrid`: rebuild at the next step after a solve needed more
+    /// iterations.
     pub refactor_iterations: usize,
-    /// `LaggedLu`: refactorise at the latest after this many steps.
+    /// `LaggedLu`, `Multigrid`: rebuild at the latest after this many steps.
     pub refactor_steps: u64,
     /// `LaggedLu`: factorise in single precision.
     pub single_precision: bool,
+    /// `Multigrid`: the rows `[start, end)` of the fictitious particles, whose SPH(2)
+    /// stencils on the body's truncated neighbourhoods are no Laplacian's: they are solved
+    /// exactly (their block's sparse LU) after every V-cycle.
+    pub body_rows: (usize, usize),
+}
+
+impl SolverOptions {
+    /// The approximate inverse a lagged preconditioner builds.
+    fn lagged_kind(&self) -> LaggedKind {
+        match (self.kind, self.single_precision) {
+            (PressureSolverKind::Multigrid, _) => LaggedKind::Multigrid,
+            (_, true) => LaggedKind::SingleLu,
+            (_, false) => LaggedKind::DoubleLu,
+        }
+    }
 }
 
 /// The per-step prepared solver: factorisation or preconditioner of the step's matrix.
@@ -81,9 +101,10 @@ pub enum PreparedSolver {
         tolerance: f64,
         max_iterations: usize,
     },
-    /// GMRES with a (possibly earlier step's) sparse LU as preconditioner.
-    LaggedLu {
-        lu: Box<LaggedLu>,
+    /// GMRES preconditioned by the sparse LU or the multigrid hierarchy of a (possibly
+    /// earlier step's) matrix.
+    Lagged {
+        lu: Box<Lagged>,
         options: SolverOptions,
     },
 }
@@ -103,8 +124,8 @@ pub struct SolveContext {
 impl PreparedSolver {
     /// Factorises or preconditions `matrix` (once per step). `aggregates` (one coarse id
     /// per unknown and the number of ids) enables the two-level BiCGSTAB preconditioner.
-    /// `previous` is the last step's solver: a [`PreparedSolver::LaggedLu`] keeps its
-    /// factorisation while it still served well (see the module docs).
+    /// `previous` is the last step's solver: a [`PreparedSolver::Lagged`] keeps its
+    /// factorisation or hierarchy while it still served well (see the module docs).
     pub fn prepare(
         matrix: &SparseMatrix,
         options: SolverOptions,
@@ -132,11 +153,11 @@ impl PreparedSolver {
                     max_iterations: options.max_iterations,
                 })
             }
-            PressureSolverKind::LaggedLu => {
+            PressureSolverKind::LaggedLu | PressureSolverKind::Multigrid => {
                 let reusable = match previous {
-                    Some(Self::LaggedLu { mut lu, .. })
+                    Some(Self::Lagged { mut lu, .. })
                         if lu.size == n
-                            && lu.worst <= options.refactor_iterations
+                            && lu.serves(options.refactor_iterations)
                             && step.saturating_sub(lu.built) < options.refactor_steps =>
                     {
                         lu.worst = 0;
@@ -146,9 +167,14 @@ impl PreparedSolver {
                 };
                 let lu = match reusable {
                     Some(lu) => lu,
-                    None => Box::new(LaggedLu::factorise(matrix, step, options.single_precision)?),
+                    None => Box::new(Lagged::build(
+                        matrix,
+                        step,
+                        options.lagged_kind(),
+                        options.body_rows.0..options.body_rows.1,
+                    )?),
                 };
-                Ok(Self::LaggedLu { lu, options })
+                Ok(Self::Lagged { lu, options })
             }
         }
     }
@@ -156,7 +182,7 @@ impl PreparedSolver {
     /// Step whose matrix the preconditioner or factorisation was built from.
     pub fn built_at(&self, step: u64) -> u64 {
         match self {
-            Self::LaggedLu { lu, .. } => lu.built,
+            Self::Lagged { lu, .. } => lu.built,
             _ => step,
         }
     }
@@ -210,7 +236,7 @@ impl PreparedSolver {
                 *max_iterations,
                 context,
             ),
-            Self::LaggedLu { lu, options } => {
+            Self::Lagged { lu, options } => {
                 // Kept only while a stale LU might have to be replaced and the solve retried.
                 let guess = (lu.built != context.step).then(|| x.to_vec());
                 let options = &SolverOptions {
@@ -222,13 +248,18 @@ impl PreparedSolver {
                     Ok(report) => report,
                     Err(_) if let Some(guess) = guess => {
                         // The stale LU no longer serves: factorise this step's matrix, retry.
-                        **lu = LaggedLu::factorise(matrix, context.step, options.single_precision)?;
+                        **lu = Lagged::build(
+                            matrix,
+                            context.step,
+                            options.lagged_kind(),
+                            options.body_rows.0..options.body_rows.1,
+                        )?;
                         x.copy_from_slice(&guess);
                         gmres(matrix, lu, rhs, rhs_norm, x, options, context)?
                     }
                     Err(e) => return Err(e),
                 };
-                lu.worst = lu.worst.max(report.iterations);
+                lu.record(report.iterations);
                 Ok(report)
             }
         }
@@ -247,6 +278,7 @@ mod tests {
             refactor_iterations: 4,
             refactor_steps: 200,
             single_precision: false,
+            body_rows: (0, 0),
         }
     }
 
@@ -343,6 +375,7 @@ mod tests {
             (PressureSolverKind::Bicgstab, false),
             (PressureSolverKind::LaggedLu, false),
             (PressureSolverKind::LaggedLu, true),
+            (PressureSolverKind::Multigrid, false),
         ] {
             let aggregates = Some(((0..n).map(|i| (i / 20) as u32).collect(), n / 20));
             let options = SolverOptions {

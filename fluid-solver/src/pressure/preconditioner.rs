@@ -1,7 +1,8 @@
 //! Preconditioners of the PPE: ILU(0) with a two-level coarse correction (for BiCGSTAB),
-//! and the sparse LU of an earlier step's matrix (for GMRES).
+//! and the sparse LU or multigrid hierarchy of an earlier step's matrix (for GMRES).
 
 use super::SparseMatrix;
+use super::multigrid::Multigrid;
 use crate::error::FluidError;
 use faer::linalg::solvers::Solve;
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
@@ -61,7 +62,7 @@ impl IncompleteLu {
     }
 
     /// x = (LU)⁻¹ x.
-    fn apply(&self, x: &mut [f64]) {
+    pub(super) fn apply(&self, x: &mut [f64]) {
         let f = &self.factors;
         for r in 0..x.len() {
             let mut sum = x[r];
@@ -162,34 +163,54 @@ impl Preconditioner {
     }
 }
 
-/// The sparse LU of an earlier step's PPE matrix, kept across steps as a preconditioner.
+/// An approximate inverse of an earlier step's PPE matrix, kept across steps as the
+/// preconditioner of GMRES: its sparse LU, or its multigrid hierarchy.
 #[derive(Debug)]
-pub struct LaggedLu {
-    factors: LuFactors,
+pub struct Lagged {
+    inverse: Inverse,
     /// Step whose matrix was factorised.
     pub(super) built: u64,
     /// Unknowns of that matrix.
     pub(super) size: usize,
     /// Most GMRES iterations of one solve since the last [`PreparedSolver::prepare`].
     pub(super) worst: usize,
+    /// GMRES iterations of the first solve with a fresh multigrid hierarchy (the rebuild
+    /// rule counts the iterations beyond these; `None` for an LU and before that solve).
+    pub(super) baseline: Option<usize>,
 }
 
-/// The factors of a [`LaggedLu`].
+/// What a [`Lagged`] preconditioner applies.
 #[derive(Debug)]
-enum LuFactors {
-    /// f32 values, u32 indices: half the memory traffic of a triangular solve (the solve is
-    /// memory-bound) at no cost in preconditioning quality, which the lag limits to ~1e-4
-    /// anyway. GMRES keeps the preconditioned directions (flexible form) and works in f64.
+enum Inverse {
+    /// LU factors with f32 values, u32 indices: half the memory traffic of a triangular
+    /// solve (the solve is memory-bound) at no cost in preconditioning quality, which the
+    /// lag limits to ~1e-4 anyway. GMRES keeps the preconditioned directions (flexible form)
+    /// and works in f64.
     Single(faer::sparse::linalg::solvers::Lu<u32, f32>),
-    /// f64 values.
+    /// LU factors with f64 values.
     Double(faer::sparse::linalg::solvers::Lu<usize, f64>),
+    /// One V-cycle of smoothed-aggregation multigrid.
+    Multigrid(Box<Multigrid>),
 }
 
-impl LaggedLu {
-    pub(super) fn factorise(
+/// Which approximate inverse a [`Lagged`] preconditioner builds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LaggedKind {
+    /// Sparse LU, f32 factors.
+    SingleLu,
+    /// Sparse LU, f64 factors.
+    DoubleLu,
+    /// Smoothed-aggregation multigrid.
+    Multigrid,
+}
+
+impl Lagged {
+    /// `body_rows`: the fictitious particles' rows (solved exactly by the multigrid).
+    pub(super) fn build(
         matrix: &SparseMatrix,
         step: u64,
-        single: bool,
+        kind: LaggedKind,
+        body_rows: std::ops::Range<usize>,
     ) -> Result<Self, FluidError> {
         let n = matrix.size();
         let fail = |reason: String| FluidError::Factorisation {
@@ -197,44 +218,66 @@ impl LaggedLu {
             unknowns: n,
             reason,
         };
-        let factors = if single && u32::try_from(matrix.values.len()).is_ok() {
-            let symbolic = SymbolicSparseColMat::new_checked(
-                n,
-                n,
-                matrix.row_offsets.iter().map(|&v| v as u32).collect(),
-                None,
-                matrix.columns.iter().map(|&v| v as u32).collect(),
-            );
-            let values = matrix.values.iter().map(|&v| v as f32).collect();
-            let lu = SparseColMat::new(symbolic, values)
-                .sp_lu()
-                .map_err(|e| fail(format!("{e:?}")))?;
-            LuFactors::Single(lu)
-        } else {
-            LuFactors::Double(sparse_lu(matrix, step)?)
+        let inverse = match kind {
+            LaggedKind::Multigrid => {
+                Inverse::Multigrid(Box::new(Multigrid::new(matrix, step, body_rows)?))
+            }
+            LaggedKind::SingleLu if u32::try_from(matrix.values.len()).is_ok() => {
+                let symbolic = SymbolicSparseColMat::new_checked(
+                    n,
+                    n,
+                    matrix.row_offsets.iter().map(|&v| v as u32).collect(),
+                    None,
+                    matrix.columns.iter().map(|&v| v as u32).collect(),
+                );
+                let values = matrix.values.iter().map(|&v| v as f32).collect();
+                let lu = SparseColMat::new(symbolic, values)
+                    .sp_lu()
+                    .map_err(|e| fail(format!("{e:?}")))?;
+                Inverse::Single(lu)
+            }
+            LaggedKind::SingleLu | LaggedKind::DoubleLu => {
+                Inverse::Double(sparse_lu(matrix, step)?)
+            }
         };
         Ok(Self {
-            factors,
+            inverse,
             built: step,
             size: n,
             worst: 0,
+            baseline: None,
         })
     }
 
-    /// z = (LU)⁻¹ z.
+    /// Records a solve's GMRES iterations for the rebuild rule.
+    pub(super) fn record(&mut self, iterations: usize) {
+        if matches!(self.inverse, Inverse::Multigrid(_)) && self.baseline.is_none() {
+            self.baseline = Some(iterations);
+        }
+        self.worst = self.worst.max(iterations);
+    }
+
+    /// Whether the preconditioner still serves: no solve since the last check needed more
+    /// than `allowed` GMRES iterations (beyond a fresh hierarchy's own, for multigrid).
+    pub(super) fn serves(&self, allowed: usize) -> bool {
+        self.worst <= allowed + self.baseline.unwrap_or(0)
+    }
+
+    /// z = M⁻¹ z.
     pub(super) fn apply(&self, z: &mut [f64]) {
         let n = z.len();
-        match &self.factors {
-            LuFactors::Single(lu) => {
+        match &self.inverse {
+            Inverse::Single(lu) => {
                 let mut w: Vec<f32> = z.iter().map(|&v| v as f32).collect();
                 lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(
                     &mut w, n, 1,
                 ));
                 z.iter_mut().zip(&w).for_each(|(z, w)| *z = f64::from(*w));
             }
-            LuFactors::Double(lu) => {
+            Inverse::Double(lu) => {
                 lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(z, n, 1))
             }
+            Inverse::Multigrid(mg) => mg.apply(z),
         }
     }
 }

@@ -88,6 +88,15 @@ pub enum PressureSolverKind {
     /// needed more than `pressure_refactor_iterations` Krylov iterations in a solve.
     #[default]
     LaggedLu,
+    /// GMRES preconditioned by one V-cycle of smoothed-aggregation algebraic multigrid
+    /// (wall and free-surface rows eliminated first, the fictitious particles' rows solved
+    /// exactly), built from an earlier step's matrix and rebuilt as the lagged LU is (its
+    /// iteration allowance counted beyond a fresh hierarchy's own). Its set-up costs a
+    /// fifth to a seventh of the LU's at 89 000–357 000 unknowns, but a solve takes 9–15
+    /// V-cycles where the lagged LU takes 2–3 solves: it wins where the preconditioner must
+    /// be rebuilt often (free surfaces that move: the dam break at 80 across in 0.69 of
+    /// the lagged LU's fluid time) and loses where one LU serves many steps (the benchmark).
+    Multigrid,
 }
 
 /// An axis-aligned box `[min, max]` (m), filled with particles at the lattice cell centres
@@ -230,12 +239,14 @@ pub struct Fluid {
     #[serde(default = "default_pressure_max_iterations")]
     #[schemars(range(min = 1, max = 1000000))]
     pub pressure_max_iterations: u64,
-    /// `lagged-lu` only: the LU is refactorised at the next step once a solve needed more
-    /// than this many GMRES iterations, in [1, 100]. Default 4.
+    /// `lagged-lu` and `multigrid`: the LU or the hierarchy is rebuilt at the next step once
+    /// a solve needed more than this many GMRES iterations (for `multigrid`: more than this
+    /// many beyond the first solve with the fresh hierarchy), in [1, 100]. Default 4.
     #[serde(default = "default_pressure_refactor_iterations")]
     #[schemars(range(min = 1, max = 100))]
     pub pressure_refactor_iterations: u64,
-    /// `lagged-lu` only: the LU is refactorised at the latest after this many steps, in
+    /// `lagged-lu` and `multigrid`: the LU or the hierarchy is rebuilt at the latest after
+    /// this many steps, in
     /// [1, 100 000]. Default 200.
     #[serde(default = "default_pressure_refactor_steps")]
     #[schemars(range(min = 1, max = 100000))]
