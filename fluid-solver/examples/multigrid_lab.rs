@@ -7,7 +7,6 @@
 
 use fluid_solver::pressure::{PreparedSolver, SolveContext, SolverOptions};
 use fluid_solver::setup;
-use protocol::StepInfo;
 use protocol::scene::Scene;
 use protocol::scene::fluid::PressureSolverKind;
 use std::path::Path;
@@ -25,27 +24,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/plate.toml");
     let scene = Scene::load(&path, &overrides)?;
     let mut solver = setup::solver::<2>(&scene, None)?;
-    let count = solver.particles.fictitious_count();
-    let mut forces = vec![0.0; 2 * count];
+    let matrices = solver.pressure_matrices_with_oscillating_bodies(dt, steps)?;
     let start = solver.particles.fictitious_start();
-    let positions = solver.particles.position[start * 2..].to_vec();
-    let volumes = solver.particles.volume[start..].to_vec();
-    let mut matrices = Vec::new();
-    for n in 1..=steps {
-        let w = 1e-2 * (0.3 * n as f64).sin();
-        let v: Vec<f64> = (0..2 * count)
-            .map(|k| if k % 2 == 1 { w } else { 0.0 })
-            .collect();
-        let info = StepInfo {
-            step: n,
-            iteration: 0,
-            time: n as f64 * dt,
-            dt,
-        };
-        solver.iterate(&info, &v, &mut forces)?;
-        matrices.push(solver.pressure_matrix().expect("matrix").clone());
-        solver.accept(&info, &v, &positions, &volumes)?;
-    }
     let last = matrices.last().expect("a step");
     let n = last.size();
     println!("spacing {spacing}: n = {n}, nnz = {}", last.values.len());

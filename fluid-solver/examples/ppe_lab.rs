@@ -11,7 +11,6 @@ use faer::sparse::linalg::cholesky::{
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 use fluid_solver::pressure::SparseMatrix;
 use fluid_solver::setup;
-use protocol::StepInfo;
 use protocol::scene::Scene;
 use std::path::Path;
 use std::time::Instant;
@@ -55,27 +54,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/plate.toml");
     let scene = Scene::load(&path, &overrides)?;
     let mut solver = setup::solver::<2>(&scene, None)?;
-    let count = solver.particles.fictitious_count();
-    let mut forces = vec![0.0; 2 * count];
-    let start = solver.particles.fictitious_start();
-    let positions = solver.particles.position[start * 2..].to_vec();
-    let volumes = solver.particles.volume[start..].to_vec();
-    let mut matrices = Vec::new();
-    for n in 1..=steps {
-        let w = 1e-2 * (0.3 * n as f64).sin();
-        let v: Vec<f64> = (0..2 * count)
-            .map(|k| if k % 2 == 1 { w } else { 0.0 })
-            .collect();
-        let info = StepInfo {
-            step: n,
-            iteration: 0,
-            time: n as f64 * dt,
-            dt,
-        };
-        solver.iterate(&info, &v, &mut forces)?;
-        matrices.push(solver.pressure_matrix().expect("matrix").clone());
-        solver.accept(&info, &v, &positions, &volumes)?;
-    }
+    let matrices = solver.pressure_matrices_with_oscillating_bodies(dt, steps)?;
     let a0 = &matrices[0];
     let n = a0.size();
     println!("n = {n}, nnz = {}", a0.values.len());

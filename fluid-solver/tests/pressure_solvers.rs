@@ -5,7 +5,6 @@
 
 use fluid_solver::pressure::{PreparedSolver, SolveContext, SolverOptions, SparseMatrix};
 use fluid_solver::setup;
-use protocol::StepInfo;
 use protocol::scene::Scene;
 use protocol::scene::fluid::PressureSolverKind;
 use std::path::Path;
@@ -21,30 +20,10 @@ fn matrices(steps: u64) -> (Vec<SparseMatrix>, (usize, usize)) {
     ];
     let scene = Scene::load(&path, &sets).expect("plate scene parses");
     let mut solver = setup::solver::<2>(&scene, None).expect("solver builds");
-    let count = solver.particles.fictitious_count();
     let start = solver.particles.fictitious_start();
-    let positions = solver.particles.position[start * 2..].to_vec();
-    let volumes = solver.particles.volume[start..].to_vec();
-    let mut forces = vec![0.0; 2 * count];
-    let dt = scene.time.step;
-    let mut out = Vec::new();
-    for n in 1..=steps {
-        let w = 1e-2 * (0.3 * n as f64).sin();
-        let v: Vec<f64> = (0..2 * count)
-            .map(|k| if k % 2 == 1 { w } else { 0.0 })
-            .collect();
-        let info = StepInfo {
-            step: n,
-            iteration: 0,
-            time: n as f64 * dt,
-            dt,
-        };
-        solver.iterate(&info, &v, &mut forces).expect("iterates");
-        out.push(solver.pressure_matrix().expect("matrix").clone());
-        solver
-            .accept(&info, &v, &positions, &volumes)
-            .expect("accepts");
-    }
+    let out = solver
+        .pressure_matrices_with_oscillating_bodies(scene.time.step, steps)
+        .expect("steps run");
     let n = out[0].size();
     (out, (start, n))
 }

@@ -24,16 +24,7 @@ impl SparseMatrix {
     /// summed).
     pub fn from_rows(mut rows: Vec<Vec<(usize, f64)>>) -> Self {
         // Sort and merge every row in place (in parallel), then concatenate.
-        rows.par_iter_mut().for_each(|row| {
-            row.sort_unstable_by_key(|e| e.0);
-            row.dedup_by(|later, kept| {
-                let same = later.0 == kept.0;
-                if same {
-                    kept.1 += later.1;
-                }
-                same
-            });
-        });
+        rows.par_iter_mut().for_each(|row| merge_entries(row));
         let mut row_offsets = Vec::with_capacity(rows.len() + 1);
         row_offsets.push(0);
         for row in &rows {
@@ -81,4 +72,16 @@ impl SparseMatrix {
                     .sum();
             });
     }
+}
+
+/// Sorts a row's (column, value) entries by column and sums those of the same column.
+pub(super) fn merge_entries<C: Ord + Copy>(row: &mut Vec<(C, f64)>) {
+    row.sort_unstable_by_key(|e| e.0);
+    row.dedup_by(|later, kept| {
+        let same = later.0 == kept.0;
+        if same {
+            kept.1 += later.1;
+        }
+        same
+    });
 }

@@ -30,6 +30,7 @@
 //! directions, so it does not need the V-cycle to be symmetric.
 
 use super::SparseMatrix;
+use super::matrix::merge_entries;
 use crate::error::FluidError;
 use faer::linalg::solvers::Solve;
 use rayon::prelude::*;
@@ -600,14 +601,7 @@ fn smoothed_prolongation(
                     row.push((aggregate[c], -scale * v));
                 }
             }
-            row.sort_unstable_by_key(|e| e.0);
-            row.dedup_by(|later, kept| {
-                let same = later.0 == kept.0;
-                if same {
-                    kept.1 += later.1;
-                }
-                same
-            });
+            merge_entries(&mut row);
             row.retain(|e| e.1 != 0.0);
             row
         })

@@ -493,6 +493,39 @@ impl<const D: usize> FluidSolver<D> {
     pub fn pressure_matrix(&self) -> Option<&SparseMatrix> {
         self.frame.as_ref().map(|f| &f.matrix)
     }
+
+    /// Runs `steps` steps of `dt` in which the fictitious particles move vertically at
+    /// w = 1e-2 sin(0.3 n) m/s (their positions held), and returns every step's PPE matrix:
+    /// the slowly drifting matrices of a coupled run without a structure solver, for
+    /// benchmarks and tests of the pressure solvers.
+    pub fn pressure_matrices_with_oscillating_bodies(
+        &mut self,
+        dt: f64,
+        steps: u64,
+    ) -> Result<Vec<SparseMatrix>, FluidError> {
+        let count = self.particles.fictitious_count();
+        let start = self.particles.fictitious_start();
+        let positions = self.particles.position[start * D..].to_vec();
+        let volumes = self.particles.volume[start..].to_vec();
+        let mut forces = vec![0.0; D * count];
+        let mut matrices = Vec::new();
+        for n in 1..=steps {
+            let w = 1e-2 * (0.3 * n as f64).sin();
+            let v: Vec<f64> = (0..D * count)
+                .map(|k| if k % D == 1 { w } else { 0.0 })
+                .collect();
+            let info = protocol::StepInfo {
+                step: n,
+                iteration: 0,
+                time: n as f64 * dt,
+                dt,
+            };
+            self.iterate(&info, &v, &mut forces)?;
+            matrices.extend(self.pressure_matrix().cloned());
+            self.accept(&info, &v, &positions, &volumes)?;
+        }
+        Ok(matrices)
+    }
 }
 
 fn check_finite(
