@@ -22,7 +22,6 @@ use crate::dimension::{add_node_values, node_dofs, node_values, rotate, write_ve
 use crate::error::StructureError;
 use crate::model::BeamModel;
 use nalgebra::Vector3;
-use protocol::scene::structure::FreeSide;
 use protocol::{FLAG_FREE_SIDE, Geometry};
 use serde::{Deserialize, Serialize};
 
@@ -97,22 +96,30 @@ impl FictitiousParticles {
             let e3 = beam.frame.row(2).transpose();
             let element_length = beam.length / beam.elements as f64;
             // The face no fluid touches: the outermost layer across the section direction
-            // (e₂, or e₃ in 3D) with the larger vertical (y) component.
-            let use_e3 = D == 3 && e3.y.abs() > e2.y.abs();
-            let vertical = if use_e3 { e3.y } else { e2.y };
-            if beam.free_side != FreeSide::None && vertical.abs() < 1e-9 {
-                return Err(StructureError::Input {
-                    key: key("free_side"),
-                    message: "below/above needs a section direction with a vertical (y) component"
-                        .into(),
-                });
-            }
-            let layers = if use_e3 { deep } else { across };
-            let lowest_is_first = vertical > 0.0;
-            let free_layer = match beam.free_side {
-                FreeSide::None => None,
-                FreeSide::Below => Some(if lowest_is_first { 0 } else { layers - 1 }),
-                FreeSide::Above => Some(if lowest_is_first { layers - 1 } else { 0 }),
+            // (e₂, or e₃ in 3D) with the larger component along the free side's global
+            // axis (y for below/above, x for left/right), on that side.
+            let free_layer = match beam.free_side.axis() {
+                None => None,
+                Some((axis, side)) => {
+                    let use_e3 = D == 3 && e3[axis].abs() > e2[axis].abs();
+                    let component = if use_e3 { e3[axis] } else { e2[axis] };
+                    if component.abs() < 1e-9 {
+                        return Err(StructureError::Input {
+                            key: key("free_side"),
+                            message: format!(
+                                "\"{}\" needs a section direction with a component along {}",
+                                beam.free_side.name(),
+                                ["x", "y", "z"][axis]
+                            ),
+                        });
+                    }
+                    let layers = if use_e3 { deep } else { across };
+                    // Layer 0 has the lowest coordinate along the axis when the section
+                    // direction points up it.
+                    let lowest = if component > 0.0 { 0 } else { layers - 1 };
+                    let highest = layers - 1 - lowest;
+                    Some((use_e3, if side < 0.0 { lowest } else { highest }))
+                }
             };
             for i in 0..along {
                 let s = (i as f64 + 0.5) * spacing;
@@ -127,18 +134,15 @@ impl FictitiousParticles {
                             0.0
                         };
                         let offset = e2 * r2 + e3 * r3;
-                        let layer = if use_e3 { k } else { j };
+                        let free = free_layer
+                            .is_some_and(|(use_e3, free)| free == if use_e3 { k } else { j });
                         particles.element.push(first_element + local);
                         particles.natural_coordinate.push(xi);
                         particles.offset.push(offset);
                         particles
                             .reference_position
                             .push(beam.start + tangent * s + offset);
-                        particles.flags.push(if free_layer == Some(layer) {
-                            FLAG_FREE_SIDE
-                        } else {
-                            0
-                        });
+                        particles.flags.push(if free { FLAG_FREE_SIDE } else { 0 });
                     }
                 }
             }

@@ -21,7 +21,6 @@
 
 use super::Scene;
 use super::fluid::Block;
-use super::structure::FreeSide;
 
 /// The bound and what it rests on.
 #[derive(Debug, Clone, PartialEq)]
@@ -77,16 +76,13 @@ pub fn bound(scene: &Scene) -> Result<Bound, String> {
         let length = axis[0].hypot(axis[1]);
         let t = [axis[0] / length, axis[1] / length];
         let normal = [-t[1], t[0]];
-        // Which faces can be wet: `free_side` names the one with the lower or higher y.
+        // Which faces can be wet: `free_side` names the one with the lower or higher
+        // coordinate along y (below/above) or x (left/right).
         let faces: Vec<f64> = [1.0, -1.0]
             .into_iter()
-            .filter(|&sign: &f64| {
-                let up = sign * normal[1];
-                match beam.free_side {
-                    FreeSide::None => true,
-                    FreeSide::Below => up >= 0.0 || normal[1] == 0.0,
-                    FreeSide::Above => up <= 0.0 || normal[1] == 0.0,
-                }
+            .filter(|&sign: &f64| match beam.free_side.axis() {
+                None => true,
+                Some((axis, side)) => sign * normal[axis] * side <= 0.0 || normal[axis] == 0.0,
             })
             .collect();
         let stations = (length / d).round().max(1.0) as usize;

@@ -202,6 +202,37 @@ pub enum FreeSide {
     Below,
     /// The face across the height with the higher global y (vertical) coordinate.
     Above,
+    /// The face across the height with the lower global x coordinate (a wall or gate
+    /// with water on its right).
+    Left,
+    /// The face across the height with the higher global x coordinate (a wall or gate
+    /// with water on its left).
+    Right,
+}
+
+impl FreeSide {
+    /// The global axis along which the free face is told apart (0: x, 1: y) and the sign
+    /// of its side (−1: the lower coordinate); `None` for [`FreeSide::None`].
+    pub fn axis(self) -> Option<(usize, f64)> {
+        match self {
+            Self::None => None,
+            Self::Below => Some((1, -1.0)),
+            Self::Above => Some((1, 1.0)),
+            Self::Left => Some((0, -1.0)),
+            Self::Right => Some((0, 1.0)),
+        }
+    }
+
+    /// The scene's name of the side.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Below => "below",
+            Self::Above => "above",
+            Self::Left => "left",
+            Self::Right => "right",
+        }
+    }
 }
 
 /// `[[structure.beams]]`: a straight beam of equal linear Timoshenko elements.
@@ -523,16 +554,27 @@ impl Beam {
                 check.vector(&format!("{lkey}.moment"), moment, moment_components)?;
             }
         }
-        // In 2D the height direction is the in-plane normal n = ẑ × t, whose y component is
-        // t_x; the 3D height direction is resolved (and checked) by the structure solver.
-        if self.free_side != FreeSide::None
+        // In 2D the height direction is the in-plane normal n = ẑ × t = (−t_y, t_x); the
+        // 3D height direction is resolved (and checked) by the structure solver.
+        if let Some((axis, _)) = self.free_side.axis()
             && dimension == 2
-            && ((self.end[0] - self.start[0]) / length).abs() < 1e-9
         {
-            return Err(check.error(
-                format!("{key}.free_side"),
-                "below/above needs a section height with a vertical (y) component (the beam is vertical)",
-            ));
+            let t = [
+                (self.end[0] - self.start[0]) / length,
+                (self.end[1] - self.start[1]) / length,
+            ];
+            let normal = [-t[1], t[0]];
+            if normal[axis].abs() < 1e-9 {
+                return Err(check.error(
+                    format!("{key}.free_side"),
+                    format!(
+                        "\"{}\" needs a section height with a component along {} (the beam runs along it); use {}",
+                        self.free_side.name(),
+                        ["x", "y"][axis],
+                        if axis == 1 { "\"left\" or \"right\"" } else { "\"below\" or \"above\"" }
+                    ),
+                ));
+            }
         }
         // The free-side layer is held at p = 0; with no other layer the fluid's pressure has
         // nothing to act on and the beam is not loaded (measured: the benchmark at d = 50 mm
@@ -542,7 +584,7 @@ impl Beam {
                 format!("{key}.height"),
                 format!(
                     "with free_side = \"{}\" the section needs at least two particle layers (height {} m = {} × scene.spacing {spacing} m): the free-side layer is held at p = 0, so a single layer carries no load; refine the spacing to at most {} m",
-                    if self.free_side == FreeSide::Below { "below" } else { "above" },
+                    self.free_side.name(),
                     self.height,
                     (self.height / spacing).round(),
                     0.5 * self.height
@@ -633,6 +675,34 @@ component = "displacement_y"
         );
         let error = parse(&["structure.beams.0.supports=\"clamped\""]).expect_err("unknown key");
         assert!(error.to_string().contains("supports"), "{error}");
+    }
+
+    /// A vertical beam can have its left or right face free, not its lower or upper one
+    /// (it has none across its height); a horizontal beam the other way round.
+    #[test]
+    fn a_free_side_must_lie_across_the_section_height() {
+        let vertical = [
+            "structure.beams.0.start=[0.5, 0.0]",
+            "structure.beams.0.end=[0.5, 1.0]",
+        ];
+        let with = |side: &str| {
+            let mut sets = vertical.to_vec();
+            let set = format!("structure.beams.0.free_side=\"{side}\"");
+            sets.push(&set);
+            parse(&sets).map(|_| ())
+        };
+        assert!(with("right").is_ok() && with("left").is_ok());
+        let error = with("below").expect_err("below on a vertical beam");
+        let text = error.to_string();
+        assert!(
+            text.contains("structure.beams.0.free_side") && text.contains("\"left\" or \"right\""),
+            "{text}"
+        );
+        let error = parse(&["structure.beams.0.free_side=\"left\""]).expect_err("horizontal");
+        assert!(
+            error.to_string().contains("\"below\" or \"above\""),
+            "{error}"
+        );
     }
 
     #[test]

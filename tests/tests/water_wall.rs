@@ -1,0 +1,98 @@
+//! `scenes/water-wall.toml` through the three real processes at CI size: a vertical elastic
+//! wall, clamped at the floor, with water on its left only (`free_side = "right"`). The
+//! water's free surface meets the moving wall, and the load is the hydrostatic triangle
+//! q(y) = ρ g (H − y) on the wet face. Every step must converge and the swing about the mean
+//! must not grow.
+//!
+//! The mean tip deflection falls short of the closed form of a Timoshenko cantilever under
+//! that load, and the shortfall does not vanish with the spacing. Measured over the last half
+//! of 0.3 s (0.2 s at 5 mm): −19.0 % at this CI size (d = 25 mm), −11.7 % at 10 mm, −10.6 %
+//! at 5 mm. The structure solver alone is within 0.6 % of its closed form for the same
+//! vertical cantilever under a tip load. The fluid's horizontal force on the same wall held
+//! rigid is 3.4 % below ρ g H²/2 at 10 mm. This is an open defect of the load on vertical wet
+//! faces (issue 12, docs/hard-cases.md §7). Until it is fixed, the test holds the CI size to
+//! its measured −19 % (within 25 %): the load reaches the wall and does not get worse.
+
+use fsi_tests::harness::{column, read_csv, real_run, repo_root};
+use std::time::Duration;
+
+/// Tip deflection of a Timoshenko cantilever of length `l` clamped at y = 0 under
+/// q(y) = q0 (1 − y/H) for y < H: bending q0 H³ ((L − H)/24 + H/30) / D from
+/// M(y) = q0 (H − y)³ / (6H) and the unit-load method, plus shear q0 H² / (6 κ G A) from
+/// V(y) = q0 (H − y)² / (2H).
+fn closed_form_tip(q0: f64, water: f64, length: f64, bending: f64, shear: f64) -> f64 {
+    let h = water;
+    q0 * h.powi(3) * ((length - h) / 24.0 + h / 30.0) / bending + q0 * h * h / (6.0 * shear)
+}
+
+#[test]
+fn a_wall_with_water_on_one_side_converges_every_step_and_its_swing_decays() {
+    let sets: Vec<String> = [
+        "scene.spacing=0.025",
+        "time.step=1.25e-3",
+        "time.end=0.3",
+        "output.fields_every=0",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let run = real_run(
+        "water-wall",
+        &repo_root().join("scenes/water-wall.toml"),
+        &sets,
+        Duration::from_secs(600),
+    );
+    assert!(run.all_succeeded(), "{}", run.logs());
+    let rows = run.steps();
+    assert_eq!(rows.len(), 240, "{}", run.logs());
+    let converged = column(&rows, "converged");
+    assert!(
+        converged.iter().all(|&c| c == 1.0),
+        "steps not converged: {:?}",
+        (0..rows.len())
+            .filter(|&i| converged[i] != 1.0)
+            .collect::<Vec<_>>()
+    );
+    // The scene's wall: aluminium, h = 0.05 m, plate stiffness, L = 0.6 m, water H = 0.5 m.
+    let (young, poisson, thickness): (f64, f64, f64) = (6.75e10, 0.34, 0.05);
+    let bending = young * thickness.powi(3) / (12.0 * (1.0 - poisson * poisson));
+    let shear = 5.0 / 6.0 * young / (2.0 * (1.0 + poisson)) * thickness;
+    let expected = closed_form_tip(1000.0 * 9.81 * 0.5, 0.5, 0.6, bending, shear);
+
+    let probes = read_csv(&run.out.join("probes.csv"));
+    let time = column(&probes, "time");
+    let tip = column(&probes, "tip_deflection");
+    assert!(tip.iter().all(|d| d.is_finite()));
+    let end = *time.last().expect("probe rows");
+    let window = |from: f64, to: f64| -> Vec<f64> {
+        time.iter()
+            .zip(&tip)
+            .filter(|(t, _)| **t > from && **t <= to)
+            .map(|(_, d)| *d)
+            .collect()
+    };
+    let last_half = window(end / 2.0, end);
+    let level = last_half.iter().sum::<f64>() / last_half.len() as f64;
+    let swing = |values: &[f64]| values.iter().fold(0.0f64, |m, d| m.max((d - level).abs()));
+    let swings = [
+        swing(&window(0.0, end / 2.0)),
+        swing(&window(end / 2.0, end)),
+    ];
+    let error = level / expected - 1.0;
+    println!(
+        "water wall: mean tip deflection {level:.4e} m against the closed form {expected:.4e} m \
+         ({:+.2} %), swings {swings:?}, {:.2} iterations per step",
+        100.0 * error,
+        column(&rows, "iterations").iter().sum::<f64>() / rows.len() as f64
+    );
+    assert!(
+        swings[0] > 0.5 * expected,
+        "no initial swing: {swings:?} against {expected:e}"
+    );
+    assert!(swings[1] <= 1.05 * swings[0], "the swing grows: {swings:?}");
+    assert!(
+        (-0.25..0.0).contains(&error),
+        "mean tip deflection {level:.4e} m is {:+.2} % off {expected:.4e} m (measured −19 %)",
+        100.0 * error
+    );
+}
