@@ -99,6 +99,14 @@ impl Csr {
             .map(|(&c, &v)| (c as usize, v))
     }
 
+    /// Σ_{c ≠ r} a_rc x_c.
+    fn off_diagonal_dot(&self, r: usize, x: &[f64]) -> f64 {
+        self.row(r)
+            .filter(|&(c, _)| c != r)
+            .map(|(c, v)| v * x[c])
+            .sum()
+    }
+
     /// y = A x (rows in parallel).
     fn multiply(&self, x: &[f64], y: &mut [f64]) {
         y.par_iter_mut()
@@ -402,15 +410,7 @@ impl Multigrid {
             .par_iter()
             .zip(&self.signs)
             .with_min_len(1024)
-            .map(|(&r, sign)| {
-                let coupling: f64 = self
-                    .full
-                    .row(r)
-                    .filter(|&(c, _)| c != r)
-                    .map(|(c, v)| v * scaled[c])
-                    .sum();
-                sign * (z[r] - coupling)
-            })
+            .map(|(&r, sign)| sign * (z[r] - self.full.off_diagonal_dot(r, &scaled)))
             .collect();
         let mut y_kept = vec![0.0; b.len()];
         self.hierarchy.cycle(0, &b, &mut y_kept);
@@ -433,13 +433,7 @@ impl Multigrid {
             y[r] = y_kept[k];
         }
         for &(r, inverse) in &self.eliminated {
-            let sum: f64 = self
-                .full
-                .row(r)
-                .filter(|&(c, _)| c != r)
-                .map(|(c, v)| v * y[c])
-                .sum();
-            y[r] = (z[r] - sum) * inverse;
+            y[r] = (z[r] - self.full.off_diagonal_dot(r, &y)) * inverse;
         }
         z.copy_from_slice(&y);
     }
