@@ -375,7 +375,8 @@ impl<const D: usize> FluidSolver<D> {
         }
     }
 
-    /// Collisions of approaching close fluid pairs (collisions stage), after the projection.
+    /// Collisions of approaching close fluid pairs, and of fluid particles with bodies
+    /// (collisions stage), after the projection.
     fn collide(&self, frame: &mut StepFrame<D>) {
         if let Some(collisions) = &self.stages.collisions {
             collisions.apply(
@@ -383,6 +384,7 @@ impl<const D: usize> FluidSolver<D> {
                 &frame.neighbours,
                 self.settings.spacing,
                 &mut frame.projected,
+                &frame.body_velocity,
             );
         }
     }

@@ -16,6 +16,24 @@
 //! to a pair. Particles at the lattice spacing and separating pairs are untouched, so a
 //! tank at rest and any smooth flow are left alone.
 //!
+//! A wall particle, or a fictitious particle s of a body, closer than `distance` × d is a
+//! partner of infinite mass moving with its own velocity v_s (zero for the walls, which are
+//! at rest; the body velocity of the step, the structure's, for a body): the fluid particle
+//! loses its approach speed relative to it and rebounds with restitution e,
+//!
+//!   u_i ← u_i − (1 + e) min(0, (u_i − v_s)·e_is) e_is,
+//!
+//! in the same pass. The PPE keeps fluid particles out of walls and bodies only through the
+//! pressure, and in a thin fast sheet that is not enough: in the outflow under the elastic
+//! gate (`scenes/elastic-gate.toml`, d = 1 mm) an interior fluid particle ran along the
+//! floor 0.47 d from a wall particle, below the floor's face, at step 800, and was thrown
+//! up at 4.1 m/s at step 1 003; at the gate's lower end a fluid particle ran into the gate,
+//! 1.9 d → 0.21 d from the nearest fictitious particle over 160 steps, and with 19–21
+//! fictitious neighbours its pressure ran away to 169 kPa (docs/hard-cases.md §8). (The
+//! walls stage's contact condition holds only free-surface particles, within one spacing.)
+//! The impulse a body gives is not handed to the structure: it is a kinematic guard for a
+//! rare close pair, and the structure's load stays eq. 36.
+
 //! What it is for: at the thin tip of a surge on a floor, a faster particle catches the one
 //! ahead of it; the pressure between them then grows exponentially (255 → 12 088 Pa over
 //! 25 steps at 20 particles across) and both are thrown up at 4–6 m/s, each event adding
@@ -40,16 +58,22 @@ pub struct Collisions {
 
 impl Collisions {
     /// Resolves the collisions of the fluid particles at xⁿ (`particles`, with the step's
-    /// neighbour lists) in the projected velocities `velocity` (`fluid × D`); returns how
-    /// many particles took part.
+    /// neighbour lists) in the projected velocities `velocity` (`fluid × D`), with each
+    /// other, with the wall particles (at rest) and with the fictitious particles moving at
+    /// `body_velocity` (`fictitious × D`; empty without bodies); returns how many fluid
+    /// particles took part.
     pub fn apply<const D: usize>(
         &self,
         particles: &Particles<D>,
         neighbours: &Neighbours,
         spacing: f64,
         velocity: &mut [f64],
+        body_velocity: &[f64],
     ) -> usize {
         let nf = particles.fluid_count;
+        let start = particles.fictitious_start();
+        let bodies = body_velocity.len() == particles.fictitious_count() * D;
+        const AT_REST: [f64; 3] = [0.0; 3];
         let reach = self.distance * spacing;
         let share = 0.5 * (1.0 + self.restitution);
         let projected: &[f64] = velocity;
@@ -61,22 +85,29 @@ impl Collisions {
                 let mut hit = false;
                 for &j in neighbours.of(i) {
                     let j = j as usize;
-                    if j >= nf {
+                    let (partner, weight) = if j < nf {
+                        (&projected[j * D..(j + 1) * D], share)
+                    } else if j < start {
+                        (&AT_REST[..], 2.0 * share)
+                    } else if bodies {
+                        let s = j - start;
+                        (&body_velocity[s * D..(s + 1) * D], 2.0 * share)
+                    } else {
                         continue;
-                    }
+                    };
                     let xj = particles.x(j);
                     let r = crate::operators::distance(&xi, &xj);
                     if r >= reach || r == 0.0 {
                         continue;
                     }
                     let approach: f64 = (0..D)
-                        .map(|a| (projected[i * D + a] - projected[j * D + a]) * (xi[a] - xj[a]))
+                        .map(|a| (projected[i * D + a] - partner[a]) * (xi[a] - xj[a]))
                         .sum::<f64>()
                         / r;
                     if approach < 0.0 {
                         hit = true;
                         for a in 0..D {
-                            change[a] -= share * approach * (xi[a] - xj[a]) / r;
+                            change[a] -= weight * approach * (xi[a] - xj[a]) / r;
                         }
                     }
                 }
@@ -121,7 +152,7 @@ mod tests {
         let (p, mut u) = pair(0.5e-2, [1.0, 0.3], [-0.5, -0.1]);
         let before = u.clone();
         let n = Neighbours::build(&p, 2.6e-2);
-        assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u), 2);
+        assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u, &[]), 2);
         // Momentum along both axes is unchanged.
         assert!((u[0] + u[2] - (before[0] + before[2])).abs() < 1e-15);
         assert!((u[1] + u[3] - (before[1] + before[3])).abs() < 1e-15);
@@ -141,10 +172,55 @@ mod tests {
         let n_of = |p: &Particles<2>| Neighbours::build(p, 2.6e-2);
         let (p, mut u) = pair(0.5e-2, [-1.0, 0.0], [1.0, 0.0]);
         let before = u.clone();
-        assert_eq!(collisions.apply(&p, &n_of(&p), 1.0e-2, &mut u), 0);
+        assert_eq!(collisions.apply(&p, &n_of(&p), 1.0e-2, &mut u, &[]), 0);
         assert_eq!(u, before);
         let (p, mut u) = pair(1.0e-2, [1.0, 0.0], [-1.0, 0.0]);
-        assert_eq!(collisions.apply(&p, &n_of(&p), 1.0e-2, &mut u), 0);
+        assert_eq!(collisions.apply(&p, &n_of(&p), 1.0e-2, &mut u, &[]), 0);
         assert_eq!(u, before.iter().map(|v| -v).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn a_fluid_particle_rebounds_off_a_moving_body_and_a_body_at_lattice_spacing_is_left_alone() {
+        let collisions = Collisions {
+            distance: 0.7,
+            restitution: 0.2,
+        };
+        // Fluid particle at the origin, fictitious particle 0.5 d to its right moving left.
+        let p =
+            Particles::<2>::from_parts(&[([0.0, 0.0], 1.0e-4)], &[], &[([0.5e-2, 0.0], 1.0e-4, 0)]);
+        let n = Neighbours::build(&p, 2.6e-2);
+        let body = [-0.4, 0.7];
+        let mut u = vec![1.0, 0.3];
+        assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u, &body), 1);
+        // Relative normal speed 1.4 towards the body reverses with restitution 0.2; the
+        // tangential part is untouched.
+        assert!(((u[0] - body[0]) - (-0.2 * 1.4)).abs() < 1e-12);
+        assert_eq!(u[1], 0.3);
+        // Without body velocities (no bodies stage) fictitious neighbours are ignored.
+        let mut u = vec![1.0, 0.3];
+        assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u, &[]), 0);
+        // A particle moving away from the body, or at the lattice spacing, is left alone.
+        let mut u = vec![-1.0, 0.3];
+        assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u, &body), 0);
+        let p =
+            Particles::<2>::from_parts(&[([0.0, 0.0], 1.0e-4)], &[], &[([1.0e-2, 0.0], 1.0e-4, 0)]);
+        let n = Neighbours::build(&p, 2.6e-2);
+        let mut u = vec![1.0, 0.3];
+        assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u, &body), 0);
+    }
+
+    #[test]
+    fn a_fluid_particle_rebounds_off_a_wall_particle_at_rest() {
+        let collisions = Collisions {
+            distance: 0.7,
+            restitution: 0.2,
+        };
+        let p =
+            Particles::<2>::from_parts(&[([0.0, 0.0], 1.0e-4)], &[([0.0, -0.5e-2], 1.0e-4)], &[]);
+        let n = Neighbours::build(&p, 2.6e-2);
+        let mut u = vec![0.5, -1.0];
+        assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u, &[]), 1);
+        assert!((u[1] - 0.2).abs() < 1e-12);
+        assert_eq!(u[0], 0.5);
     }
 }

@@ -8,7 +8,8 @@
 //!   impermeability of walls for free-surface particles (`walls.rs`).
 //! * [`FictitiousBodies`]: the structure's particles (`bodies.rs`).
 //! * [`Shifting`]: particle shifting against clustering (`shifting.rs`).
-//! * [`Collisions`]: approaching close pairs of fluid particles collide (`collisions.rs`).
+//! * [`Collisions`]: approaching close pairs of fluid particles collide, and fluid particles
+//!   rebound off wall and body particles (`collisions.rs`).
 
 mod bodies;
 mod collisions;

@@ -43,7 +43,8 @@ pub enum Effect {
     Shifting,
     /// Approaching fluid particles closer than `fluid.collision_distance` × d collide
     /// (momentum-conserving, restitution `fluid.collision_restitution`): the thin tip of
-    /// a surge on a floor.
+    /// a surge on a floor. A fluid particle that close to a wall or body particle rebounds
+    /// off it as off a partner of infinite mass (a sheet running along a floor or a gate).
     Collisions,
 }
 
