@@ -49,6 +49,7 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
         free_surface: fluid.has(Effect::FreeSurface).then_some(FreeSurface {
             threshold: fluid.free_surface_threshold,
             cone_angle: fluid.free_surface_cone_angle,
+            up: unit_up(fluid.has(Effect::Gravity), &info.gravity),
         }),
         // The wall normals need the particles: see `solver`.
         walls: fluid.has(Effect::Walls).then(|| Walls {
@@ -67,6 +68,15 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
         }),
     };
     Ok((settings, stages))
+}
+
+/// The unit vector against gravity, or none without the gravity effect (or with g = 0).
+fn unit_up(gravity_on: bool, gravity: &[f64]) -> Vec<f64> {
+    let length = gravity.iter().map(|g| g * g).sum::<f64>().sqrt();
+    if !gravity_on || length == 0.0 {
+        return Vec::new();
+    }
+    gravity.iter().map(|g| -g / length).collect()
 }
 
 fn corner<const D: usize>(v: &[f64]) -> [f64; D] {

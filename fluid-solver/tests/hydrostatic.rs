@@ -164,22 +164,24 @@ fn assert_at_rest_and_not_growing(per_window: &[f64]) {
 }
 
 /// The 3D tank (scenes/hydrostatic-tank-3d.toml, d = 50 mm, walls 0.2 m above the water on
-/// all four sides), 2 s (800 steps): the largest fluid speed stays below 1e-3 m/s and does
+/// all four sides), 6 s (2 400 steps): the largest fluid speed stays below 1e-3 m/s and does
 /// not grow — its maximum over the last half second is no more than twice that over the
 /// half second before, or below 1e-8 m/s (round-off) — and the bottom layer (z = d/2)
 /// carries ρ g ((H − d/2) − d/2) within 1 %, p = 0 sitting on the top layer z = H − d/2.
-/// Only 2 s: run to 8 s once, the tank is quiet to about 3.5 s and then a mode grows ×6
-/// every 0.4 s (2.7e-2 m/s at 7.2 s, docs/free-surface-stability.md §3b) — open.
+/// 6 s, not 2: while the walls above the water closed the cone test over the four corner
+/// particles, the tank was quiet to about 3.5 s and then a mode grew there ×8.9 every half
+/// second (4.7e-3 m/s at 6 s; measured 1.6e-9 m/s in the last half second now,
+/// docs/free-surface-stability.md §3b).
 #[test]
-fn tank_in_3d_stays_at_rest_for_two_seconds() {
+fn tank_in_3d_stays_at_rest_for_six_seconds() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/hydrostatic-tank-3d.toml");
-    let scene = Scene::load(&path, &[]).expect("3D tank scene parses");
+    let scene = Scene::load(&path, &["time.end=6.0".to_string()]).expect("3D tank scene parses");
     let mut solver = setup::solver::<3>(&scene, None).expect("solver builds");
     let nf = solver.particles.fluid_count;
     assert_eq!(nf, 1000);
     let steps = scene.time.steps();
-    assert_eq!(steps, 800);
-    let per_half_second = largest_speed_per_window(&mut solver, scene.time.step, steps, 4);
+    assert_eq!(steps, 2400);
+    let per_half_second = largest_speed_per_window(&mut solver, scene.time.step, steps, 12);
     let listed: Vec<String> = per_half_second.iter().map(|v| format!("{v:.2e}")).collect();
     let depth = 0.5;
     let spacing = scene.scene.spacing;

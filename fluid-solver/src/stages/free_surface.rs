@@ -15,8 +15,18 @@
 //! next (measured in the dam break at d = 10 mm: the toe particle's row went to −1.3 MPa
 //! and threw it off at 40 m/s). The test runs only where ∇·r < 0.9 D: an empty cone of
 //! half-angle 45° removes at least 15 % (3D) to 25 % (2D) of a full neighbourhood's sum.
+//!
+//! In the cone test a *dry* wall particle — one with no fluid neighbour at or above its own
+//! height less d/2 (along −g), the part of a wall that stands above the water — is air, not
+//! a neighbour: it bounds the air, it does not fill it. Where the surface meets two walls
+//! (the edges of a 3D tank) the walls above the water otherwise close every 45° cone over
+//! the corner particle, whose ∇·r (2.47 in a resting cube at d = 50 mm, 3 inside) is above
+//! the threshold 2.25: it became an interior particle on a one-sided stencil, and from
+//! t ≈ 2.5 s a mode grew from round-off at the four corners, ×8.9 every 0.5 s, to 4.7e-3 m/s
+//! at 6 s (docs/free-surface-stability.md §3b).
 
 use crate::operators::Stencil;
+use crate::particles::Kind;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -27,6 +37,10 @@ pub struct FreeSurface {
     pub threshold: f64,
     /// Half-angle of the empty cone that marks an air gap (degrees); 0 disables the test.
     pub cone_angle: f64,
+    /// Unit vector against gravity (empty without gravity): wall particles above every
+    /// fluid neighbour of theirs are dry and do not close a cone of air.
+    #[serde(default)]
+    pub up: Vec<f64>,
 }
 
 /// The cone test runs only on particles whose ∇·r is below this fraction of D.
@@ -57,6 +71,23 @@ impl FreeSurface {
             .collect()
     }
 
+    /// Whether wall or body particle `j` is dry: no fluid neighbour of it lies at or above
+    /// its height less half the `spacing` (never without gravity).
+    fn dry<const D: usize>(&self, stencil: Stencil<'_, D>, j: usize) -> bool {
+        if self.up.len() != D {
+            return false;
+        }
+        let particles = stencil.particles;
+        let xj = particles.x(j);
+        let spacing = particles.volume[j].powf(1.0 / D as f64);
+        let height = |x: &[f64; D]| (0..D).map(|a| x[a] * self.up[a]).sum::<f64>();
+        let floor = height(&xj) - 0.5 * spacing;
+        !stencil.neighbours.of(j).iter().any(|&f| {
+            let f = f as usize;
+            particles.kind[f] == Kind::Fluid && height(&particles.x(f)) >= floor
+        })
+    }
+
     /// The three tests of the module's description on particle `i`.
     fn faces_air<const D: usize>(
         &self,
@@ -74,7 +105,13 @@ impl FreeSurface {
         }
         self.cone_angle > 0.0
             && divergence < CONE_SCREEN * dimension
-            && has_empty_cone(stencil, i, directions, self.cone_angle.to_radians().cos())
+            && has_empty_cone(
+                stencil,
+                i,
+                directions,
+                self.cone_angle.to_radians().cos(),
+                |j| stencil.particles.kind[j] == Kind::Wall && self.dry(stencil, j),
+            )
     }
 }
 
@@ -94,12 +131,14 @@ pub fn position_divergence<const D: usize>(stencil: Stencil<'_, D>, i: usize) ->
         .sum()
 }
 
-/// Whether one of `directions` has no neighbour of `i` within the cone of cos(half-angle) `cos`.
+/// Whether one of `directions` has no neighbour of `i` within the cone of cos(half-angle)
+/// `cos`; neighbours for which `air` holds do not count.
 fn has_empty_cone<const D: usize>(
     stencil: Stencil<'_, D>,
     i: usize,
     directions: &[[f64; D]],
     cos: f64,
+    air: impl Fn(usize) -> bool,
 ) -> bool {
     let particles = stencil.particles;
     let xi = particles.x(i);
@@ -107,6 +146,7 @@ fn has_empty_cone<const D: usize>(
         .neighbours
         .of(i)
         .iter()
+        .filter(|&&j| !air(j as usize))
         .map(|&j| {
             let xj = particles.x(j as usize);
             let r: [f64; D] = std::array::from_fn(|a| xj[a] - xi[a]);
