@@ -27,7 +27,8 @@ fn the_elastic_gate_opens_and_its_free_end_rises_as_an_inextensible_beam() {
     );
     assert!(run.all_succeeded(), "{}", run.logs());
     let rows = run.steps();
-    assert_eq!(rows.len(), 300, "{}", run.logs());
+    // 0.03 s at the scene's Δt = 8e-5 s.
+    assert_eq!(rows.len(), 375, "{}", run.logs());
     let converged = column(&rows, "converged");
     assert!(
         converged.iter().all(|&c| c == 1.0),
