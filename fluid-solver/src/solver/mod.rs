@@ -375,8 +375,8 @@ impl<const D: usize> FluidSolver<D> {
         }
     }
 
-    /// Collisions of approaching close fluid pairs, and of fluid particles with bodies
-    /// (collisions stage), after the projection.
+    /// Collisions of approaching close fluid pairs, and of fluid particles with wall and
+    /// body particles (collisions stage), after the projection.
     fn collide(&self, frame: &mut StepFrame<D>) {
         if let Some(collisions) = &self.stages.collisions {
             collisions.apply(

@@ -33,7 +33,7 @@
 //! walls stage's contact condition holds only free-surface particles, within one spacing.)
 //! The impulse a body gives is not handed to the structure: it is a kinematic guard for a
 //! rare close pair, and the structure's load stays eq. 36.
-
+//!
 //! What it is for: at the thin tip of a surge on a floor, a faster particle catches the one
 //! ahead of it; the pressure between them then grows exponentially (255 → 12 088 Pa over
 //! 25 steps at 20 particles across) and both are thrown up at 4–6 m/s, each event adding
@@ -73,7 +73,7 @@ impl Collisions {
         let nf = particles.fluid_count;
         let start = particles.fictitious_start();
         let bodies = body_velocity.len() == particles.fictitious_count() * D;
-        const AT_REST: [f64; 3] = [0.0; 3];
+        let at_rest = [0.0; D];
         let reach = self.distance * spacing;
         let share = 0.5 * (1.0 + self.restitution);
         let projected: &[f64] = velocity;
@@ -88,7 +88,7 @@ impl Collisions {
                     let (partner, weight) = if j < nf {
                         (&projected[j * D..(j + 1) * D], share)
                     } else if j < start {
-                        (&AT_REST[..], 2.0 * share)
+                        (&at_rest[..], 2.0 * share)
                     } else if bodies {
                         let s = j - start;
                         (&body_velocity[s * D..(s + 1) * D], 2.0 * share)
@@ -130,6 +130,7 @@ impl Collisions {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::particles::Kind;
 
     fn pair(gap: f64, ua: [f64; 2], ub: [f64; 2]) -> (Particles<2>, Vec<f64>) {
         let mut p =
@@ -139,16 +140,32 @@ mod tests {
         (p, velocity)
     }
 
+    /// The scene defaults: 0.7 d, restitution 0.2.
+    fn standard() -> Collisions {
+        Collisions {
+            distance: 0.7,
+            restitution: 0.2,
+        }
+    }
+
+    /// One fluid particle at the origin and one wall or fictitious particle at `at`.
+    fn fluid_next_to(at: [f64; 2], kind: Kind) -> (Particles<2>, Neighbours) {
+        let fluid = [([0.0, 0.0], 1.0e-4)];
+        let p = match kind {
+            Kind::Wall => Particles::<2>::from_parts(&fluid, &[(at, 1.0e-4)], &[]),
+            _ => Particles::<2>::from_parts(&fluid, &[], &[(at, 1.0e-4, 0)]),
+        };
+        let n = Neighbours::build(&p, 2.6e-2);
+        (p, n)
+    }
+
     fn energy(u: &[f64]) -> f64 {
         u.iter().map(|v| 0.5 * v * v).sum()
     }
 
     #[test]
     fn an_approaching_close_pair_loses_its_approach_speed_and_keeps_its_momentum() {
-        let collisions = Collisions {
-            distance: 0.7,
-            restitution: 0.2,
-        };
+        let collisions = standard();
         let (p, mut u) = pair(0.5e-2, [1.0, 0.3], [-0.5, -0.1]);
         let before = u.clone();
         let n = Neighbours::build(&p, 2.6e-2);
@@ -165,10 +182,7 @@ mod tests {
 
     #[test]
     fn separating_or_distant_pairs_are_left_alone() {
-        let collisions = Collisions {
-            distance: 0.7,
-            restitution: 0.2,
-        };
+        let collisions = standard();
         let n_of = |p: &Particles<2>| Neighbours::build(p, 2.6e-2);
         let (p, mut u) = pair(0.5e-2, [-1.0, 0.0], [1.0, 0.0]);
         let before = u.clone();
@@ -181,14 +195,9 @@ mod tests {
 
     #[test]
     fn a_fluid_particle_rebounds_off_a_moving_body_and_a_body_at_lattice_spacing_is_left_alone() {
-        let collisions = Collisions {
-            distance: 0.7,
-            restitution: 0.2,
-        };
+        let collisions = standard();
         // Fluid particle at the origin, fictitious particle 0.5 d to its right moving left.
-        let p =
-            Particles::<2>::from_parts(&[([0.0, 0.0], 1.0e-4)], &[], &[([0.5e-2, 0.0], 1.0e-4, 0)]);
-        let n = Neighbours::build(&p, 2.6e-2);
+        let (p, n) = fluid_next_to([0.5e-2, 0.0], Kind::Fictitious);
         let body = [-0.4, 0.7];
         let mut u = vec![1.0, 0.3];
         assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u, &body), 1);
@@ -202,22 +211,15 @@ mod tests {
         // A particle moving away from the body, or at the lattice spacing, is left alone.
         let mut u = vec![-1.0, 0.3];
         assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u, &body), 0);
-        let p =
-            Particles::<2>::from_parts(&[([0.0, 0.0], 1.0e-4)], &[], &[([1.0e-2, 0.0], 1.0e-4, 0)]);
-        let n = Neighbours::build(&p, 2.6e-2);
+        let (p, n) = fluid_next_to([1.0e-2, 0.0], Kind::Fictitious);
         let mut u = vec![1.0, 0.3];
         assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u, &body), 0);
     }
 
     #[test]
     fn a_fluid_particle_rebounds_off_a_wall_particle_at_rest() {
-        let collisions = Collisions {
-            distance: 0.7,
-            restitution: 0.2,
-        };
-        let p =
-            Particles::<2>::from_parts(&[([0.0, 0.0], 1.0e-4)], &[([0.0, -0.5e-2], 1.0e-4)], &[]);
-        let n = Neighbours::build(&p, 2.6e-2);
+        let collisions = standard();
+        let (p, n) = fluid_next_to([0.0, -0.5e-2], Kind::Wall);
         let mut u = vec![0.5, -1.0];
         assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u, &[]), 1);
         assert!((u[1] - 0.2).abs() < 1e-12);

@@ -71,8 +71,9 @@ impl FreeSurface {
             .collect()
     }
 
-    /// Whether wall or body particle `j` is dry: no fluid neighbour of it lies at or above
-    /// its height less half the `spacing` (never without gravity).
+    /// Whether wall particle `j` is dry: no fluid neighbour of it lies at or above its
+    /// height less half its spacing (never without gravity). Evaluated only for the wall
+    /// neighbours of cone-test candidates, a few particles at the surface.
     fn dry<const D: usize>(&self, stencil: Stencil<'_, D>, j: usize) -> bool {
         if self.up.len() != D {
             return false;
