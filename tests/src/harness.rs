@@ -320,7 +320,7 @@ pub fn assert_no_stale_resources(run_id: &str, before: &[String]) -> usize {
 }
 
 /// As [`assert_no_stale_resources`]; with `in_creation` (the run was killed during its
-/// start-up) an event service's management segment in `/dev/shm` (`….event_mgmt`) is counted
+/// start-up, or at its end while the processes drop their ports) an event service's management segment in `/dev/shm` (`….event_mgmt`) is counted
 /// with the marker files instead of failing: iceoryx2 0.10 writes it before the service's
 /// static configuration, so a kill between the two leaves a segment that no node owns and
 /// whose name does not carry the service (seen once in about 150 start-up kills).

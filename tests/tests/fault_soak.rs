@@ -191,13 +191,17 @@ fn thirty_random_kills_of_the_real_processes_are_each_detected_within_3_s() {
             );
         }
         // No node of the run and no shared memory; small files of a half-created node or
-        // service (a kill inside iceoryx2's creation, or a cleanup of one) are counted.
+        // service (a kill inside iceoryx2's creation, or a cleanup of one) are counted. A
+        // kill in the finishing phase can land while the victim drops its ports, the mirror
+        // of a kill during their creation: an event segment left that way (seen twice in
+        // clean-clone CI, trial 11 of seed 1797597496706180221 among them) is counted too.
+        let in_port_lifecycle = matches!(phase, Phase::StartUp | Phase::Finishing);
         partial_nodes +=
-            assert_no_stale_resources_but_creation(&run_id, &before, phase == Phase::StartUp);
+            assert_no_stale_resources_but_creation(&run_id, &before, in_port_lifecycle);
         detection.push((phase, victim, slowest));
     }
     println!(
-        "the kills left {partial_nodes} file(s) of half-created nodes or services (markers in /tmp/iceoryx2, or an event segment of a start-up kill)"
+        "the kills left {partial_nodes} file(s) of half-created nodes or services (markers in /tmp/iceoryx2, or an event segment of a start-up or finishing kill)"
     );
     for phase in [Phase::StartUp, Phase::Running, Phase::Finishing] {
         let times: Vec<f64> = detection
