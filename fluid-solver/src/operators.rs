@@ -361,6 +361,15 @@ fn invert(
     Some((inv, reciprocal_condition))
 }
 
+/// One neighbour of the particle whose weights are being built: offset r_ij, weight w_ij
+/// (0 if the pair is excluded) and, for SPH(2), the test vector ψ_ij.
+#[derive(Clone, Copy)]
+struct Neighbour<const D: usize> {
+    r: [f64; D],
+    w: f64,
+    psi: [f64; MAX_UNKNOWNS],
+}
+
 /// Appends the weights of particle `i` to `out` and returns the operator order used.
 fn particle_weights<const D: usize>(
     stencil: Stencil<'_, D>,
@@ -368,84 +377,89 @@ fn particle_weights<const D: usize>(
     conditioning_floor: f64,
     pair: &impl Fn(usize, usize) -> bool,
     out: &mut Operators<D>,
-    scratch: &mut Vec<([f64; D], f64)>,
+    scratch: &mut Vec<Neighbour<D>>,
 ) -> Order {
     let n = unknowns(D);
     let particles = stencil.particles;
     let h = stencil.kernel.smoothing_length;
     let xi = particles.x(i);
     let neighbours = stencil.neighbours.of(i);
-    // One entry per neighbour: offset r, weight w (0 if excluded), computed once.
-    let offset_and_weight = |j: u32| -> ([f64; D], f64) {
+    let second = conditioning_floor.is_finite();
+    // One pass over the neighbours: offset, weight (one kernel evaluation), and for SPH(2)
+    // the pair's column of the moment matrix M_i = Σ_j w_ij ψ_ij P_ijᵀ.
+    let mut m = [[0.0; MAX_UNKNOWNS]; MAX_UNKNOWNS];
+    let mut used = 0;
+    scratch.clear();
+    for &j in neighbours {
         let j = j as usize;
         let xj = particles.x(j);
         let r: [f64; D] = std::array::from_fn(|a| xj[a] - xi[a]);
-        if !pair(i, j) {
-            return (r, 0.0);
-        }
-        let length = r.iter().map(|v| v * v).sum::<f64>().sqrt();
-        (
+        let mut entry = Neighbour {
             r,
-            -particles.volume[j] * stencil.kernel.gradient_factor(length),
-        )
-    };
-    scratch.clear();
-    scratch.extend(neighbours.iter().map(|&j| offset_and_weight(j)));
-    let geometry = &*scratch;
-    let mut m = [[0.0; MAX_UNKNOWNS]; MAX_UNKNOWNS];
-    let mut used = 0;
-    let second = conditioning_floor.is_finite();
-    for &(r, w) in geometry {
-        if w <= 0.0 {
-            continue;
+            w: 0.0,
+            psi: [0.0; MAX_UNKNOWNS],
+        };
+        if pair(i, j) {
+            let length = r.iter().map(|v| v * v).sum::<f64>().sqrt();
+            entry.w = -particles.volume[j] * stencil.kernel.gradient_factor(length);
         }
-        used += 1;
-        if !second {
-            continue; // first order asked for: no moment matrix
-        }
-        let s: [f64; D] = std::array::from_fn(|a| r[a] / h);
-        let (psi, p) = basis(&s);
-        for (row, &psi_k) in m.iter_mut().zip(&psi).take(n) {
-            let wp = w * psi_k;
-            for (entry, &p_l) in row.iter_mut().zip(&p).take(n) {
-                *entry += wp * p_l;
+        if entry.w > 0.0 {
+            used += 1;
+            if second {
+                let s: [f64; D] = std::array::from_fn(|a| r[a] / h);
+                let (psi, p) = basis(&s);
+                for (row, &psi_k) in m.iter_mut().zip(&psi).take(n) {
+                    let wp = entry.w * psi_k;
+                    for (value, &p_l) in row.iter_mut().zip(&p).take(n) {
+                        *value += wp * p_l;
+                    }
+                }
+                entry.psi = psi;
             }
         }
+        scratch.push(entry);
     }
+    let geometry = &*scratch;
     if second
         && used >= n
         && let Some((inverse, rcond)) = invert(&m, n)
         && rcond >= conditioning_floor
     {
+        // D̂ = M⁻¹ Σ_j w_ij ψ_ij φ_ij holds h ∇φ and h² H: the gradient weights are the
+        // first D rows of M⁻¹ applied to w ψ, over h; the Laplacian's the sum of the
+        // diagonal Hessian rows, over h² (mixed derivatives enter no operator).
         let diagonal = diagonal_entries::<D>();
-        for &(r, w) in geometry {
-            if w <= 0.0 {
+        let gradient_rows: [[f64; MAX_UNKNOWNS]; D] =
+            std::array::from_fn(|a| std::array::from_fn(|l| inverse[a][l] / h));
+        let mut laplacian_row = [0.0; MAX_UNKNOWNS];
+        for (k, row) in inverse.iter().enumerate().take(n).skip(D) {
+            if diagonal[k] {
+                for (sum, value) in laplacian_row.iter_mut().zip(row).take(n) {
+                    *sum += value / (h * h);
+                }
+            }
+        }
+        let apply = |row: &[f64; MAX_UNKNOWNS], psi: &[f64; MAX_UNKNOWNS]| -> f64 {
+            (0..n).map(|l| row[l] * psi[l]).sum()
+        };
+        for entry in geometry {
+            if entry.w <= 0.0 {
                 out.gradient.extend_from_slice(&[0.0; D]);
                 out.laplacian.push(0.0);
                 continue;
             }
-            let s: [f64; D] = std::array::from_fn(|a| r[a] / h);
-            let (psi, _) = basis(&s);
-            let mut laplacian = 0.0;
-            for (k, row) in inverse.iter().enumerate().take(n) {
-                if k >= D && !diagonal[k] {
-                    continue; // mixed second derivatives enter no operator
-                }
-                let c: f64 = (0..n).map(|l| row[l] * w * psi[l]).sum();
-                if k < D {
-                    out.gradient.push(c / h);
-                } else if diagonal[k] {
-                    laplacian += c / (h * h);
-                }
-            }
-            out.laplacian.push(laplacian);
+            let g: [f64; D] =
+                std::array::from_fn(|a| entry.w * apply(&gradient_rows[a], &entry.psi));
+            out.gradient.extend_from_slice(&g);
+            out.laplacian
+                .push(entry.w * apply(&laplacian_row, &entry.psi));
         }
         return Order::Second;
     }
     // First-order corrected fallback.
     let mut l = [[0.0; MAX_UNKNOWNS]; MAX_UNKNOWNS];
     let mut second_moment = 0.0;
-    for &(r, w) in geometry {
+    for &Neighbour { r, w, .. } in geometry {
         for a in 0..D {
             for b in 0..D {
                 l[a][b] += w * r[a] * r[b];
@@ -462,7 +476,7 @@ fn particle_weights<const D: usize>(
         return Order::None;
     };
     let mut drift = [0.0; D];
-    for &(r, w) in geometry {
+    for &Neighbour { r, w, .. } in geometry {
         for row in inverse.iter().take(D) {
             out.gradient.push((0..D).map(|b| row[b] * w * r[b]).sum());
         }

@@ -45,13 +45,16 @@ pub(super) const GMRES_RESTART: usize = 30;
 
 /// Restarted GMRES(m) with right preconditioning by `m` (Saad & Schultz 1986), modified
 /// Gram–Schmidt and Givens rotations. Convergence is decided on the true residual
-/// ‖b − A x‖ / ‖b‖, recomputed whenever the Arnoldi estimate falls below the tolerance.
+/// ‖b − A x‖ / ‖b‖, recomputed whenever the Arnoldi estimate falls below the tolerance;
+/// `image`, when given, receives A x = b − r from that last residual.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn gmres(
     a: &SparseMatrix,
     m: &Lagged,
     b: &[f64],
     b_norm: f64,
     x: &mut [f64],
+    image: Option<&mut [f64]>,
     options: &SolverOptions,
     context: SolveContext,
 ) -> Result<SolveReport, FluidError> {
@@ -77,6 +80,14 @@ pub(super) fn gmres(
                 iterations,
                 "GMRES with lagged LU converged"
             );
+            if let Some(image) = image {
+                image
+                    .par_iter_mut()
+                    .zip(b)
+                    .zip(&r)
+                    .with_min_len(4096)
+                    .for_each(|((ax, b), r)| *ax = b - r);
+            }
             return Ok(SolveReport {
                 iterations,
                 residual,

@@ -58,6 +58,61 @@ impl SparseMatrix {
         }
     }
 
+    /// Builds an `n × n` matrix row by row: `write(row, entries)` appends the row's
+    /// (column, value) entries to an empty list (columns need not be sorted; duplicates are
+    /// summed). Rows are written in parallel chunks, each into one reused list, so no row
+    /// allocates (the PPE is assembled this way every step).
+    pub fn from_row_writer(n: usize, write: impl Fn(usize, &mut Vec<(usize, f64)>) + Sync) -> Self {
+        const CHUNK: usize = 1024;
+        let parts: Vec<(Vec<usize>, Vec<usize>, Vec<f64>)> = (0..n.div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                let rows = c * CHUNK..((c + 1) * CHUNK).min(n);
+                let mut lengths = Vec::with_capacity(rows.len());
+                let (mut columns, mut values) = (Vec::new(), Vec::new());
+                let mut entries = Vec::new();
+                for row in rows {
+                    entries.clear();
+                    write(row, &mut entries);
+                    merge_entries(&mut entries);
+                    lengths.push(entries.len());
+                    columns.extend(entries.iter().map(|e| e.0));
+                    values.extend(entries.iter().map(|e| e.1));
+                }
+                (lengths, columns, values)
+            })
+            .collect();
+        let mut row_offsets = Vec::with_capacity(n + 1);
+        row_offsets.push(0);
+        for (lengths, _, _) in &parts {
+            for length in lengths {
+                row_offsets.push(row_offsets[row_offsets.len() - 1] + length);
+            }
+        }
+        let total = row_offsets[n];
+        let (mut columns, mut values) = (vec![0; total], vec![0.0; total]);
+        let mut targets = Vec::with_capacity(parts.len());
+        let (mut c_rest, mut v_rest) = (columns.as_mut_slice(), values.as_mut_slice());
+        for (_, c, _) in &parts {
+            let (c_head, c_tail) = std::mem::take(&mut c_rest).split_at_mut(c.len());
+            let (v_head, v_tail) = std::mem::take(&mut v_rest).split_at_mut(c.len());
+            targets.push((c_head, v_head));
+            (c_rest, v_rest) = (c_tail, v_tail);
+        }
+        parts
+            .par_iter()
+            .zip(targets)
+            .for_each(|((_, c, v), (c_out, v_out))| {
+                c_out.copy_from_slice(c);
+                v_out.copy_from_slice(v);
+            });
+        Self {
+            row_offsets,
+            columns,
+            values,
+        }
+    }
+
     /// y = A x (rows in parallel).
     pub fn multiply(&self, x: &[f64], y: &mut [f64]) {
         y.par_iter_mut()

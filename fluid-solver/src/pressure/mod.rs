@@ -195,10 +195,27 @@ impl PreparedSolver {
         x: &mut [f64],
         context: SolveContext,
     ) -> Result<SolveReport, FluidError> {
+        self.solve_imaged(matrix, rhs, x, None, context)
+    }
+
+    /// [`PreparedSolver::solve`] that also writes A x into `image` when given: the Krylov
+    /// solvers have it from their last true residual, so the caller needs no product of
+    /// its own (the first guesses' basis takes the pair (A x, x)).
+    pub fn solve_imaged(
+        &mut self,
+        matrix: &SparseMatrix,
+        rhs: &[f64],
+        x: &mut [f64],
+        image: Option<&mut [f64]>,
+        context: SolveContext,
+    ) -> Result<SolveReport, FluidError> {
         let n = matrix.size();
         let rhs_norm = norm(rhs);
         if rhs_norm == 0.0 {
             x.fill(0.0);
+            if let Some(image) = image {
+                image.fill(0.0);
+            }
             return Ok(SolveReport::default());
         }
         match self {
@@ -207,6 +224,9 @@ impl PreparedSolver {
                 lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(x, n, 1));
                 let mut ax = vec![0.0; n];
                 matrix.multiply(x, &mut ax);
+                if let Some(image) = image {
+                    image.copy_from_slice(&ax);
+                }
                 let residual = distance(rhs, &ax) / rhs_norm;
                 if !residual.is_finite() || residual > 1e-6 {
                     return Err(FluidError::NotConverged {
@@ -226,16 +246,22 @@ impl PreparedSolver {
                 preconditioner,
                 tolerance,
                 max_iterations,
-            } => bicgstab(
-                matrix,
-                preconditioner,
-                rhs,
-                rhs_norm,
-                x,
-                relax(*tolerance, context.floor, rhs_norm),
-                *max_iterations,
-                context,
-            ),
+            } => {
+                let report = bicgstab(
+                    matrix,
+                    preconditioner,
+                    rhs,
+                    rhs_norm,
+                    x,
+                    relax(*tolerance, context.floor, rhs_norm),
+                    *max_iterations,
+                    context,
+                )?;
+                if let Some(image) = image {
+                    matrix.multiply(x, image);
+                }
+                Ok(report)
+            }
             Self::Lagged { lu, options } => {
                 // Kept only while a stale LU might have to be replaced and the solve retried.
                 let guess = (lu.built != context.step).then(|| x.to_vec());
@@ -255,7 +281,17 @@ impl PreparedSolver {
                     },
                     ..*options
                 };
-                let first = gmres(matrix, lu, rhs, rhs_norm, x, attempt, context);
+                let mut image = image;
+                let first = gmres(
+                    matrix,
+                    lu,
+                    rhs,
+                    rhs_norm,
+                    x,
+                    image.as_deref_mut(),
+                    attempt,
+                    context,
+                );
                 let report = match first {
                     Ok(report) => report,
                     Err(_) if let Some(guess) = guess => {
@@ -267,7 +303,7 @@ impl PreparedSolver {
                             options.body_rows.0..options.body_rows.1,
                         )?;
                         x.copy_from_slice(&guess);
-                        gmres(matrix, lu, rhs, rhs_norm, x, options, context)?
+                        gmres(matrix, lu, rhs, rhs_norm, x, image, options, context)?
                     }
                     Err(e) => return Err(e),
                 };

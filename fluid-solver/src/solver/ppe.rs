@@ -50,27 +50,30 @@ impl<const D: usize> FluidSolver<D> {
         let particles = &self.particles;
         let (nf, start) = (particles.fluid_count, particles.fictitious_start());
         let scale = self.row_scale();
-        let rows: Vec<Vec<(usize, f64)>> = (0..particles.len())
-            .into_par_iter()
-            .map(|row| {
-                if row < nf {
-                    fluid_row(neighbours, operators, row, start, free_surface[row], scale)
-                } else if row < start {
-                    let sources = walls.map_or(&[][..], |w| w.sources(row - nf));
-                    std::iter::once((row, scale))
-                        .chain(
-                            sources
-                                .iter()
-                                .map(|&(f, omega)| (f as usize, -scale * omega)),
-                        )
-                        .collect()
-                } else {
-                    let body = body.expect("fictitious particles only with the bodies stage");
-                    body_row(neighbours, body, row, start)
-                }
-            })
-            .collect();
-        SparseMatrix::from_rows(rows)
+        SparseMatrix::from_row_writer(particles.len(), |row, entries| {
+            if row < nf {
+                fluid_row(
+                    neighbours,
+                    operators,
+                    row,
+                    start,
+                    free_surface[row],
+                    scale,
+                    entries,
+                )
+            } else if row < start {
+                let sources = walls.map_or(&[][..], |w| w.sources(row - nf));
+                entries.push((row, scale));
+                entries.extend(
+                    sources
+                        .iter()
+                        .map(|&(f, omega)| (f as usize, -scale * omega)),
+                );
+            } else {
+                let body = body.expect("fictitious particles only with the bodies stage");
+                body_row(neighbours, body, row, start, entries)
+            }
+        })
     }
 
     /// The part of the PPE right-hand side that does not depend on the body velocities:
@@ -343,25 +346,35 @@ impl<const D: usize> FluidSolver<D> {
             None => false,
         };
         frame.last_rhs = rhs;
+        let mut image = vec![0.0; frame.last_rhs.len()];
         let report = frame
             .solver
             .as_mut()
             .expect("the step's PPE solver")
-            .solve(&frame.matrix, &frame.last_rhs, &mut frame.pressure, context)?;
+            .solve_imaged(
+                &frame.matrix,
+                &frame.last_rhs,
+                &mut frame.pressure,
+                Some(&mut image),
+                context,
+            )?;
         check_finite(&frame.pressure, info.step, info.iteration, "pressure", 1)?;
         if !(guessed && report.iterations == 0) {
             // A guess taken as it is adds nothing to the span. The pair is (A p, p): with
             // an increment tolerance p solves b only approximately.
-            let mut image = vec![0.0; frame.last_rhs.len()];
-            frame.matrix.multiply(&frame.pressure, &mut image);
             frame.recycler.add(image, frame.pressure.clone());
         }
         let keep = self.settings.pressure_recycled_solutions;
+        let mut reused = None;
         while self.recent_solutions.len() >= keep.max(1) {
-            self.recent_solutions.pop_front();
+            reused = self.recent_solutions.pop_front();
         }
         if keep > 0 {
-            self.recent_solutions.push_back(frame.pressure.clone());
+            // The oldest solution's buffer takes the new one: no allocation per solve.
+            let mut kept = reused.unwrap_or_default();
+            kept.clear();
+            kept.extend_from_slice(&frame.pressure);
+            self.recent_solutions.push_back(kept);
         }
         self.last_solve = report;
         self.timing.add_krylov(report.iterations);
@@ -441,11 +454,12 @@ fn fluid_row<const D: usize>(
     start: usize,
     free: bool,
     scale: f64,
-) -> Vec<(usize, f64)> {
+    entries: &mut Vec<(usize, f64)>,
+) {
     if free {
-        return vec![(i, scale)];
+        entries.push((i, scale));
+        return;
     }
-    let mut entries = Vec::with_capacity(neighbours.of(i).len() + 1);
     let mut diagonal = 0.0;
     for (k, j) in neighbours.pairs(i) {
         if j < start {
@@ -455,7 +469,6 @@ fn fluid_row<const D: usize>(
         }
     }
     entries.push((i, diagonal));
-    entries
 }
 
 /// A body row (`stages/bodies.rs`): p = 0 where isolated, Laplace inside, the face
@@ -465,13 +478,13 @@ fn body_row<const D: usize>(
     body: &BodyFrame<D>,
     s: usize,
     start: usize,
-) -> Vec<(usize, f64)> {
+    entries: &mut Vec<(usize, f64)>,
+) {
     let k = s - start;
     let ops = &body.operators;
     match body.rows[k] {
-        BodyRow::Isolated => vec![(s, 1.0)],
+        BodyRow::Isolated => entries.push((s, 1.0)),
         BodyRow::Interior => {
-            let mut entries = Vec::new();
             let mut diagonal = 0.0;
             for (pair, j) in neighbours.pairs(s) {
                 let a = ops.a(pair);
@@ -481,12 +494,10 @@ fn body_row<const D: usize>(
                 }
             }
             entries.push((s, diagonal));
-            entries
         }
         BodyRow::FreeSide | BodyRow::Wetted => {
             let delta = body.face_distance[k];
             let n = &body.normals[k * D..(k + 1) * D];
-            let mut entries = Vec::new();
             let mut diagonal = 1.0;
             for (pair, j) in neighbours.pairs(s) {
                 let g = ops.g(pair);
@@ -500,7 +511,6 @@ fn body_row<const D: usize>(
             for &(f, omega) in &body.face_sources[body.face_offsets[k]..body.face_offsets[k + 1]] {
                 entries.push((f as usize, -omega));
             }
-            entries
         }
     }
 }
