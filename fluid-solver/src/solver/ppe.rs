@@ -22,12 +22,16 @@ use rayon::prelude::*;
 const ROUNDOFF_SPEED: f64 = 1e-15;
 
 /// Relative residual to which the density-invariance correction's PPE is solved. The
-/// correction is a small drift repair of the positions: a residual of 1e-3 of its source
-/// changes it by about that fraction of itself (the tolerance the coupling iterations'
-/// increments are solved to, `fluid.pressure_increment_tolerance`). Solved to the velocity
-/// PPE's 1e-9 instead, it took three preconditioner applications per step (GMRES with the
-/// lagged LU, from zero) where one reaches 1e-3.
-const CORRECTION_TOLERANCE: f64 = 1e-3;
+/// correction is a small drift repair of the positions (a fraction α of the density error
+/// per step): a residual of 1e-2 of its source changes it by about that fraction of itself,
+/// 1e-4 of the density error per step. Solved to the velocity PPE's 1e-9, it took three
+/// preconditioner applications per step (GMRES with the lagged LU, from zero). From the last
+/// step's correction the first application leaves 1e-3–3e-3 of the source on the benchmark
+/// (d = 10 mm): at a tolerance of 1e-3 most steps took a second one, at 1e-2 none does. Measured
+/// with 1e-2 against 1e-3: the benchmark's mean deflection to 0.1 s −7.010680e-5 against
+/// −7.010678e-5 m; the dam break at 40 across the same front (worst 9.5 %), volume drift
+/// (1.26 %) and energy rise (+0.52 %).
+const CORRECTION_TOLERANCE: f64 = 1e-2;
 
 impl<const D: usize> FluidSolver<D> {
     /// The factor 1/d² of the algebraic rows (p = 0, wall extrapolation): it brings them
