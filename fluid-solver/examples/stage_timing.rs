@@ -11,6 +11,7 @@ use protocol::scene::Scene;
 use std::path::Path;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    fluid_solver::allocator::keep_freed_memory();
     let args: Vec<String> = std::env::args().collect();
     let spacing: f64 = args.get(1).map_or(Ok(0.01), |s| s.parse())?;
     let steps: u64 = args.get(2).map_or(Ok(40), |s| s.parse())?;

@@ -11,6 +11,7 @@
 // Loops over the dimension index `a` read naturally in the formulas; keep them.
 #![allow(clippy::needless_range_loop)]
 
+pub mod allocator;
 pub mod declaration;
 pub mod error;
 pub mod kernel;

@@ -26,6 +26,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
+    fluid_solver::allocator::keep_freed_memory();
     run_main("fluid-solver", "fluid", || run(Args::parse()))
 }
 

@@ -1,0 +1,29 @@
+//! The process's heap: freed memory stays with the process.
+//!
+//! A step allocates and frees vectors of the particle count (the PPE's right-hand sides and
+//! Krylov vectors, 180 kB each at 22 300 particles) and of the pair count (operator weights,
+//! the matrix: megabytes). With glibc's defaults, blocks above the mmap threshold are
+//! mapped and unmapped each time, and the top of the heap is returned to the system once
+//! 128 kB of it are free; every new vector then faults its pages in again. Measured on the
+//! benchmark tank (`examples/stage_timing.rs`, d = 10 mm, 60 steps of 6 iterations, 5 pairs
+//! back to back): system time 1.25 s → 0.53 s and wall time ×0.82 with the thresholds
+//! below. The process keeps its peak heap until it exits, which it reaches anyway.
+
+/// Blocks up to this size come from the heap (glibc's largest mmap threshold on 64-bit).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+const MMAP_THRESHOLD: libc::c_int = 32 << 20;
+/// Free memory at the top of the heap is returned to the system only beyond this.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+const TRIM_THRESHOLD: libc::c_int = 1 << 30;
+
+/// Sets glibc's mmap and trim thresholds so that freed blocks are reused, not unmapped (no
+/// effect elsewhere). Call once at start-up, before the threads start.
+pub fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes allocator parameters; it is called before any thread of
+    // this process allocates concurrently.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, TRIM_THRESHOLD);
+    }
+}
