@@ -304,16 +304,25 @@ fn interrupting_scripts_run_stops_every_process_cleanly() {
         args.push("--set".into());
         args.push(s);
     }
-    let mut script = fsi_tests::harness::ScriptGuard(
-        std::process::Command::new(repo_root().join("scripts/run"))
-            .args(&args)
-            .env("FSI_NO_REPORT", "1")
-            .stdin(std::process::Stdio::null())
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .expect("scripts/run starts"),
-    );
+    let mut command = std::process::Command::new(repo_root().join("scripts/run"));
+    command
+        .args(&args)
+        .env("FSI_NO_REPORT", "1")
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+    // A shell cannot trap a signal that was ignored when it started, and a test run started
+    // as a background job of a non-interactive shell inherits SIGINT ignored (measured: the
+    // script then ran on after the SIGINT below until its guard's SIGTERM). A Ctrl-C in a
+    // terminal reaches a script with the default action, which this restores.
+    // SAFETY: signal() is async-signal-safe, as pre_exec requires.
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(&mut command, || {
+            libc::signal(libc::SIGINT, libc::SIG_DFL);
+            Ok(())
+        });
+    }
+    let mut script = fsi_tests::harness::ScriptGuard(command.spawn().expect("scripts/run starts"));
     let coupling = out.join("coupling.csv");
     let deadline = Instant::now() + Duration::from_secs(30);
     while csv_rows_so_far(&coupling) < 10 {
