@@ -319,15 +319,16 @@ pub fn assert_no_stale_resources(run_id: &str, before: &[String]) -> usize {
     assert_no_stale_resources_but_creation(run_id, before, false)
 }
 
-/// As [`assert_no_stale_resources`]; with `in_creation` (the run was killed during its
-/// start-up, or at its end while the processes drop their ports) an event service's management segment in `/dev/shm` (`….event_mgmt`) is counted
-/// with the marker files instead of failing: iceoryx2 0.10 writes it before the service's
-/// static configuration, so a kill between the two leaves a segment that no node owns and
-/// whose name does not carry the service (seen once in about 150 start-up kills).
+/// As [`assert_no_stale_resources`]; with `in_port_lifecycle` (the run was killed during
+/// its start-up, or at its end while the processes drop their ports) an event service's
+/// management segment in `/dev/shm` (`….event_mgmt`) is counted with the marker files
+/// instead of failing: iceoryx2 0.10 writes it before the service's static configuration,
+/// so a kill between the two leaves a segment that no node owns and whose name does not
+/// carry the service (seen once in about 150 start-up kills, twice in finishing kills).
 pub fn assert_no_stale_resources_but_creation(
     run_id: &str,
     before: &[String],
-    in_creation: bool,
+    in_port_lifecycle: bool,
 ) -> usize {
     let deadline = Instant::now() + Duration::from_secs(3);
     loop {
@@ -337,7 +338,7 @@ pub fn assert_no_stale_resources_but_creation(
             .filter(|e| !before.contains(e))
             .collect();
         let (markers, shared): (Vec<_>, Vec<_>) = new.into_iter().partition(|e| {
-            e.starts_with("/tmp/iceoryx2/") || (in_creation && e.ends_with(".event_mgmt"))
+            e.starts_with("/tmp/iceoryx2/") || (in_port_lifecycle && e.ends_with(".event_mgmt"))
         });
         if nodes.is_empty() && shared.is_empty() {
             return markers.len();

@@ -22,40 +22,8 @@ impl SparseMatrix {
 
     /// Builds a matrix from per-row entry lists (columns need not be sorted; duplicates are
     /// summed).
-    pub fn from_rows(mut rows: Vec<Vec<(usize, f64)>>) -> Self {
-        // Sort and merge every row in place (in parallel), then concatenate.
-        rows.par_iter_mut().for_each(|row| merge_entries(row));
-        let mut row_offsets = Vec::with_capacity(rows.len() + 1);
-        row_offsets.push(0);
-        for row in &rows {
-            row_offsets.push(row_offsets.last().copied().unwrap_or(0) + row.len());
-        }
-        let total = row_offsets.last().copied().unwrap_or(0);
-        let (mut columns, mut values) = (vec![0; total], vec![0.0; total]);
-        let mut column_parts: Vec<&mut [usize]> = Vec::with_capacity(rows.len());
-        let mut value_parts: Vec<&mut [f64]> = Vec::with_capacity(rows.len());
-        let (mut c_rest, mut v_rest) = (columns.as_mut_slice(), values.as_mut_slice());
-        for row in &rows {
-            let (c, c_tail) = std::mem::take(&mut c_rest).split_at_mut(row.len());
-            let (v, v_tail) = std::mem::take(&mut v_rest).split_at_mut(row.len());
-            column_parts.push(c);
-            value_parts.push(v);
-            (c_rest, v_rest) = (c_tail, v_tail);
-        }
-        rows.par_iter()
-            .zip(column_parts.into_par_iter().zip(value_parts))
-            .with_min_len(256)
-            .for_each(|(row, (c, v))| {
-                for (k, &(column, value)) in row.iter().enumerate() {
-                    c[k] = column;
-                    v[k] = value;
-                }
-            });
-        Self {
-            row_offsets,
-            columns,
-            values,
-        }
+    pub fn from_rows(rows: Vec<Vec<(usize, f64)>>) -> Self {
+        Self::from_row_writer(rows.len(), |r, entries| entries.extend_from_slice(&rows[r]))
     }
 
     /// Builds an `n × n` matrix row by row: `write(row, entries)` appends the row's
