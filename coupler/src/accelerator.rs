@@ -248,10 +248,35 @@ pub struct IqnIls {
     /// [`RESTART_GROWTH`] (infinite: never restart).
     #[serde(default = "restart_growth")]
     restart_growth: f64,
+    /// Buffers reused from iteration to iteration (no state).
+    #[serde(skip)]
+    work: Workspace,
 }
 
 fn restart_growth() -> f64 {
     RESTART_GROWTH
+}
+
+/// The buffers of an IQN-ILS update, kept between iterations so that an iteration allocates
+/// nothing once they have grown to size: the orthonormal basis Q and the triangle R of the
+/// filtered QR, the indices of the kept columns, the output ũ, and columns dropped from the
+/// history for reuse as new ones.
+#[derive(Debug, Clone, Default)]
+struct Workspace {
+    q: Vec<Vec<f64>>,
+    /// R by columns: `r[j][i]`, the coefficient of q_i in kept column j (i ≤ j).
+    r: Vec<Vec<f64>>,
+    kept: Vec<usize>,
+    rhs: Vec<f64>,
+    alpha: Vec<f64>,
+    output: Vec<f64>,
+    spare: Vec<Column>,
+}
+
+/// `buffer` resized to the length of `values` and filled with them (no allocation once grown).
+fn copy_into(buffer: &mut Vec<f64>, values: &[f64]) {
+    buffer.clear();
+    buffer.extend_from_slice(values);
 }
 
 impl IqnIls {
@@ -269,6 +294,7 @@ impl IqnIls {
             restarts: 0,
             restarted: false,
             restart_growth: RESTART_GROWTH,
+            work: Workspace::default(),
         }
     }
 
@@ -283,10 +309,16 @@ impl IqnIls {
         let (_, best_current, best_residual) = self.best.as_ref().expect("a best iterate");
         self.restarts += 1;
         self.restarted = true;
-        self.current.clear();
-        self.history.clear();
-        let output = best_current.iter().zip(best_residual).map(|(u, r)| u + r);
-        self.previous = Some((best_residual.clone(), output.collect()));
+        self.work.spare.append(&mut self.current);
+        self.work.spare.extend(self.history.drain(..).flatten());
+        let (mut residual, mut output) = self.previous.take().unwrap_or_default();
+        copy_into(&mut residual, best_residual);
+        copy_into(&mut output, best_current);
+        output
+            .iter_mut()
+            .zip(best_residual)
+            .for_each(|(u, r)| *u += r);
+        self.previous = Some((residual, output));
         relax(best_current, best_residual, self.initial, next);
         self.initial
     }
@@ -297,9 +329,17 @@ impl Accelerator for IqnIls {
         let finished = std::mem::take(&mut self.current);
         if self.reuse_steps > 0 && !finished.is_empty() {
             self.history.insert(0, finished);
-            self.history.truncate(self.reuse_steps);
+            if self.history.len() > self.reuse_steps {
+                let dropped = self.history.split_off(self.reuse_steps);
+                self.work.spare.extend(dropped.into_iter().flatten());
+            }
+        } else {
+            self.work.spare.extend(finished);
         }
-        self.previous = None;
+        // This step's first iteration has no predecessor; its buffers wait in `spare`.
+        if let Some((residual, output)) = self.previous.take() {
+            self.work.spare.push(Column { residual, output });
+        }
         self.best = None;
         self.restarted = false;
     }
@@ -314,78 +354,133 @@ impl Accelerator for IqnIls {
         {
             return self.restart(next);
         }
-        if self.best.as_ref().is_none_or(|b| norm < b.0) {
-            self.best = Some((norm, current.to_vec(), residual.to_vec()));
+        match &mut self.best {
+            Some(best) if norm >= best.0 => {}
+            Some(best) => {
+                best.0 = norm;
+                copy_into(&mut best.1, current);
+                copy_into(&mut best.2, residual);
+            }
+            None => self.best = Some((norm, current.to_vec(), residual.to_vec())),
         }
-        let output: Vec<f64> = current.iter().zip(residual).map(|(u, r)| u + r).collect();
-        if let Some((r_old, out_old)) = self.previous.take() {
-            self.current.push(Column {
-                residual: residual.iter().zip(&r_old).map(|(a, b)| a - b).collect(),
-                output: output.iter().zip(&out_old).map(|(a, b)| a - b).collect(),
-            });
+        let Self {
+            current: columns_now,
+            history,
+            previous,
+            work,
+            filter,
+            filtered,
+            max_columns,
+            initial,
+            ..
+        } = self;
+        let output = &mut work.output;
+        copy_into(output, current);
+        output.iter_mut().zip(residual).for_each(|(u, r)| *u += r);
+        match previous {
+            Some((r_old, out_old)) => {
+                let mut column = work.spare.pop().unwrap_or_else(|| Column {
+                    residual: Vec::new(),
+                    output: Vec::new(),
+                });
+                column.residual.clear();
+                column
+                    .residual
+                    .extend(residual.iter().zip(r_old.iter()).map(|(a, b)| a - b));
+                column.output.clear();
+                column
+                    .output
+                    .extend(output.iter().zip(out_old.iter()).map(|(a, b)| a - b));
+                columns_now.push(column);
+                copy_into(r_old, residual);
+                copy_into(out_old, output);
+            }
+            None => {
+                let (mut r_old, mut out_old) = work
+                    .spare
+                    .pop()
+                    .map(|c| (c.residual, c.output))
+                    .unwrap_or_default();
+                copy_into(&mut r_old, residual);
+                copy_into(&mut out_old, output);
+                *previous = Some((r_old, out_old));
+            }
         }
-        self.previous = Some((residual.to_vec(), output.clone()));
 
         // Newest first: this step's columns, then those of earlier steps.
-        let columns: Vec<&Column> = self
-            .current
-            .iter()
-            .rev()
-            .chain(self.history.iter().flatten())
-            .take(self.max_columns)
-            .collect();
+        let max_columns = *max_columns;
+        let columns = || {
+            columns_now
+                .iter()
+                .rev()
+                .chain(history.iter().flatten())
+                .take(max_columns)
+        };
         // Modified Gram–Schmidt of V with the filter: V_kept = Q R.
-        let mut q: Vec<Vec<f64>> = Vec::new();
-        // r[j][i]: the coefficient of q_i in kept column j (i ≤ j).
-        let mut r: Vec<Vec<f64>> = Vec::new();
-        let mut kept: Vec<&Column> = Vec::new();
-        for column in columns {
-            let mut w = column.residual.clone();
-            let original = dot(&w, &w).sqrt();
-            let mut coefficients = Vec::with_capacity(q.len() + 1);
-            for qi in &q {
-                let c = dot(qi, &w);
+        work.kept.clear();
+        let mut k = 0;
+        for (position, column) in columns().enumerate() {
+            if work.q.len() <= k {
+                work.q.push(Vec::new());
+                work.r.push(Vec::new());
+            }
+            let coefficients = &mut work.r[k];
+            coefficients.clear();
+            let (done, rest) = work.q.split_at_mut(k);
+            let w = &mut rest[0];
+            copy_into(w, &column.residual);
+            let original = dot(w, w).sqrt();
+            for qi in done.iter() {
+                let c = dot(qi, w);
                 w.iter_mut().zip(qi).for_each(|(x, y)| *x -= c * y);
                 coefficients.push(c);
             }
-            let norm = dot(&w, &w).sqrt();
-            if original == 0.0 || norm < self.filter * original {
-                self.filtered += 1;
+            let length = dot(w, w).sqrt();
+            if original == 0.0 || length < *filter * original {
+                *filtered += 1;
                 continue;
             }
-            w.iter_mut().for_each(|x| *x /= norm);
-            coefficients.push(norm);
-            q.push(w);
-            r.push(coefficients);
-            kept.push(column);
+            w.iter_mut().for_each(|x| *x /= length);
+            coefficients.push(length);
+            work.kept.push(position);
+            k += 1;
         }
-        if kept.is_empty() {
-            relax(current, residual, self.initial, next);
-            return self.initial;
+        if k == 0 {
+            relax(current, residual, *initial, next);
+            return *initial;
         }
         // R α = Qᵀ(−r) by back substitution.
-        let k = kept.len();
-        let rhs: Vec<f64> = q.iter().map(|qi| -dot(qi, residual)).collect();
-        let mut alpha = vec![0.0; k];
+        work.rhs.clear();
+        work.rhs
+            .extend(work.q[..k].iter().map(|qi| -dot(qi, residual)));
+        work.alpha.clear();
+        work.alpha.resize(k, 0.0);
         for i in (0..k).rev() {
-            let mut s = rhs[i];
+            let mut s = work.rhs[i];
             for j in i + 1..k {
-                s -= r[j][i] * alpha[j];
+                s -= work.r[j][i] * work.alpha[j];
             }
-            alpha[i] = s / r[i][i];
+            work.alpha[i] = s / work.r[i][i];
         }
-        next.copy_from_slice(&output);
-        for (a, column) in alpha.iter().zip(kept) {
-            next.iter_mut()
-                .zip(&column.output)
-                .for_each(|(x, w)| *x += a * w);
+        next.copy_from_slice(output);
+        let mut kept = work.kept.iter().zip(&work.alpha).peekable();
+        for (position, column) in columns().enumerate() {
+            let Some(&(&at, &a)) = kept.peek() else {
+                break;
+            };
+            if at == position {
+                next.iter_mut()
+                    .zip(&column.output)
+                    .for_each(|(x, w)| *x += a * w);
+                kept.next();
+            }
         }
         // A sound model corrects the output by at most about ‖r‖ (−r μ/(1 + μ) on the
         // added-mass model); a correction of many ‖r‖ comes from columns that describe
         // another map, and the iterate it gives is not tried.
         let correction = next
             .iter()
-            .zip(&output)
+            .zip(output.iter())
             .map(|(a, b)| (a - b) * (a - b))
             .sum::<f64>()
             .sqrt();
