@@ -62,7 +62,7 @@ pub fn bound(scene: &Scene) -> Result<Bound, String> {
     let (Some(fluid), Some(structure)) = (&scene.fluid, &scene.structure) else {
         return Err("not a coupled scene".into());
     };
-    let dim = scene.scene.dimension as usize;
+    let dim = scene.scene.dimension;
     if !(dim == 2 || dim == 3) {
         return Err(format!("no bound for dimension {dim}"));
     }
