@@ -112,10 +112,10 @@ pub struct FluidSolver<const D: usize> {
     /// The last `settings.pressure_recycled_solutions` PPE solutions, oldest first (kept in
     /// checkpoints: they seed the next step's first guesses).
     recent_solutions: std::collections::VecDeque<Vec<f64>>,
-    /// The last steps' density-invariance correction pressures, oldest first (kept in
-    /// checkpoints: their span gives the first guess of the next step's correction solve).
+    /// The last step's density-invariance correction pressure (kept in checkpoints: it is
+    /// the first guess of the next step's correction solve).
     #[serde(default)]
-    recent_corrections: std::collections::VecDeque<Vec<f64>>,
+    last_correction: Vec<f64>,
 }
 
 impl<const D: usize> FluidSolver<D> {
@@ -135,7 +135,7 @@ impl<const D: usize> FluidSolver<D> {
             frame: None,
             previous_solver: None,
             recent_solutions: std::collections::VecDeque::new(),
-            recent_corrections: std::collections::VecDeque::new(),
+            last_correction: Vec::new(),
         }
     }
 

@@ -12,7 +12,7 @@ use super::{FluidSolver, check_finite};
 use crate::error::FluidError;
 use crate::neighbours::Neighbours;
 use crate::operators::{Operators, distance as distance_between};
-use crate::pressure::{Recycler, SolveContext, SparseMatrix, distance};
+use crate::pressure::{SolveContext, SparseMatrix, distance};
 use crate::stages::{BodyFrame, BodyRow, WallFrame};
 use crate::timing::Stage;
 use rayon::prelude::*;
@@ -30,13 +30,8 @@ const ROUNDOFF_SPEED: f64 = 1e-15;
 /// (d = 10 mm): at a tolerance of 1e-3 most steps took a second one, at 1e-2 none does. Measured
 /// with 1e-2 against 1e-3: the benchmark's mean deflection to 0.1 s −7.010680e-5 against
 /// −7.010678e-5 m; the dam break at 40 across the same front (worst 9.5 %), volume drift
-/// (1.26 %) and energy rise (+0.52 %). The first guess is now the minimal-residual
-/// combination of the last [`KEPT_CORRECTIONS`] corrections: on the benchmark it leaves
-/// 2e-3–1.2e-2 of the source, and 0.35 applications per step remain (0.1 s, d = 10 mm).
+/// (1.26 %) and energy rise (+0.52 %).
 const CORRECTION_TOLERANCE: f64 = 1e-2;
-
-/// Corrections of the last steps whose span gives the first guess of the next one.
-const KEPT_CORRECTIONS: usize = 3;
 
 impl<const D: usize> FluidSolver<D> {
     /// The factor 1/d² of the algebraic rows (p = 0, wall extrapolation): it brings them
@@ -215,20 +210,9 @@ impl<const D: usize> FluidSolver<D> {
             return Ok(vec![0.0; nf * D]);
         }
         let timer = self.timing.start();
-        // The first guess: the minimal-residual combination of the last steps' corrections
-        // (the density error drifts slowly and smoothly). From the last correction alone the
-        // first guess left 1e-2–5e-2 of the source on the benchmark, just above the
-        // tolerance: one preconditioner application every step.
-        let n = rhs.len();
-        self.recent_corrections.retain(|c| c.len() == n);
-        let mut correction = if self.recent_corrections.is_empty() {
-            vec![0.0; n]
-        } else {
-            self.recent_corrections.make_contiguous();
-            Recycler::new(&frame.matrix, self.recent_corrections.as_slices().0)
-                .guess(&rhs)
-                .unwrap_or_else(|| vec![0.0; n])
-        };
+        // The last step's correction is the first guess: the density error drifts slowly.
+        let mut correction = std::mem::take(&mut self.last_correction);
+        correction.resize(rhs.len(), 0.0);
         // The round-off floor of `solve_pressure` (a residual below it moves nothing), or
         // CORRECTION_TOLERANCE of the source, whichever is larger.
         let roundoff =
@@ -253,11 +237,8 @@ impl<const D: usize> FluidSolver<D> {
         )?;
         self.timing.stop(Stage::PressureSolve, timer);
         let rho = self.settings.rest_density;
-        if self.recent_corrections.len() >= KEPT_CORRECTIONS {
-            self.recent_corrections.pop_front();
-        }
-        self.recent_corrections.push_back(correction);
-        let correction = self.recent_corrections.back().expect("just pushed");
+        self.last_correction = correction;
+        let correction = &self.last_correction;
         let operators = &frame.operators;
         let neighbours = &frame.neighbours;
         Ok((0..nf)
