@@ -184,6 +184,16 @@ pub struct Summary {
     pub microseconds_per_iteration: f64,
     /// The same less the compute time the two solvers report: transfer, wake-ups, waiting.
     pub ipc_microseconds_per_iteration: f64,
+    /// Its fluid leg: from sending u until the fluid's forces are read, less the fluid's
+    /// compute (two hops: coupler → fluid, fluid → coupler).
+    #[serde(default)]
+    pub ipc_fluid_leg_microseconds_per_iteration: f64,
+    /// Its structure leg: from reading the forces until ũ is read, less the structure's
+    /// compute. The structure reads the forces when the coupler does, so this leg is the
+    /// structure's wake-up and answer beyond the coupler's own wake-up; it can be slightly
+    /// negative when the structure was woken first.
+    #[serde(default)]
+    pub ipc_structure_leg_microseconds_per_iteration: f64,
     pub seconds: Seconds,
     /// The checkpoint step this process resumed after (`--restart`): step and iteration
     /// counts and the solvers' seconds cover the whole run, the wall, IPC and per-iteration

@@ -101,6 +101,10 @@ struct Loop {
     iterate_wall: f64,
     /// Solver compute time inside the Iterate exchanges (s).
     iterate_compute: f64,
+    /// Of `iterate_wall` less compute: the fluid leg (u out, forces read) and the structure
+    /// leg (forces read, ũ read), each less its solver's compute (s).
+    fluid_leg_ipc: f64,
+    structure_leg_ipc: f64,
     coupler_seconds: f64,
     /// Iterations computed by this process (a restarted run's totals include earlier ones).
     iterations_here: u64,
@@ -154,6 +158,8 @@ impl Loop {
             self.exchange_wall += times.wall;
             self.iterate_wall += times.wall;
             self.iterate_compute += times.fluid + times.structure;
+            self.fluid_leg_ipc += times.fluid_leg - times.fluid;
+            self.structure_leg_ipc += times.wall - times.fluid_leg - times.structure;
 
             let coupler_start = Instant::now();
             if let Some(limit) = self.coupling.velocity_limit {
@@ -385,6 +391,8 @@ pub fn run(
         exchange_wall: 0.0,
         iterate_wall: 0.0,
         iterate_compute: 0.0,
+        fluid_leg_ipc: 0.0,
+        structure_leg_ipc: 0.0,
         coupler_seconds: 0.0,
         iterations_here: 0,
         restored_compute: 0.0,
@@ -487,6 +495,8 @@ pub fn run(
         summary.microseconds_per_iteration = 1e6 * state.iterate_wall / n;
         summary.ipc_microseconds_per_iteration =
             1e6 * (state.iterate_wall - state.iterate_compute).max(0.0) / n;
+        summary.ipc_fluid_leg_microseconds_per_iteration = 1e6 * state.fluid_leg_ipc / n;
+        summary.ipc_structure_leg_microseconds_per_iteration = 1e6 * state.structure_leg_ipc / n;
     }
     result
 }

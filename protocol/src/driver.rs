@@ -319,6 +319,9 @@ pub struct ExchangeTimes {
     pub structure: f64,
     /// Wall-clock seconds of the whole exchange as seen by the coupler.
     pub wall: f64,
+    /// Iterate: wall-clock seconds from the send until the fluid's forces were read (the
+    /// fluid leg; the structure leg is the rest of `wall`). 0 for an Accept.
+    pub fluid_leg: f64,
 }
 
 /// The coupler's side of the exchange.
@@ -461,6 +464,7 @@ impl CouplerLink {
         })?;
         let fluid = forces.user_header().compute_seconds;
         drop(forces);
+        let fluid_leg = start.elapsed().as_secs_f64();
         let (_, reply) = self.endpoint.receive(Role::Structure, move |from, h| {
             from == Role::Structure && Self::matches(h, Command::Iterate, &info)
         })?;
@@ -478,6 +482,7 @@ impl CouplerLink {
             fluid,
             structure: reply.user_header().compute_seconds,
             wall: start.elapsed().as_secs_f64(),
+            fluid_leg,
         };
         Ok((reply, times))
     }
@@ -516,6 +521,7 @@ impl CouplerLink {
             fluid,
             structure,
             wall: start.elapsed().as_secs_f64(),
+            fluid_leg: 0.0,
         })
     }
 

@@ -111,6 +111,9 @@ pub struct ModelFluid {
     pub added_mass_max: f64,
     /// Refuse a declaration with another particle count.
     pub expect_count: Option<usize>,
+    /// Busy-waits this long in every iteration: stands in for a solver's compute when the
+    /// round trip is measured (a process idle for a millisecond wakes more slowly).
+    pub busy: std::time::Duration,
     added_mass: Vec<f64>,
     previous: Vec<f64>,
 }
@@ -122,6 +125,7 @@ impl ModelFluid {
             added_mass_min,
             added_mass_max,
             expect_count: None,
+            busy: std::time::Duration::ZERO,
             added_mass: Vec::new(),
             previous: Vec::new(),
         }
@@ -156,9 +160,13 @@ impl FluidHandler for ModelFluid {
         velocities: &[f64],
         forces: &mut [f64],
     ) -> Result<(), HandlerError> {
+        let start = std::time::Instant::now();
         for j in 0..forces.len() {
             forces[j] =
                 self.load - self.added_mass[j] * (velocities[j] - self.previous[j]) / info.dt;
+        }
+        while start.elapsed() < self.busy {
+            std::hint::spin_loop();
         }
         Ok(())
     }

@@ -27,6 +27,9 @@ struct Args {
     protocol_version: u32,
     #[arg(long, default_value_t = 20.0)]
     startup_timeout: f64,
+    /// Busy-wait this many microseconds in every iteration (a stand-in for compute).
+    #[arg(long, default_value_t = 0)]
+    busy_microseconds: u64,
 }
 
 fn main() -> ExitCode {
@@ -40,6 +43,7 @@ fn run(args: Args) -> Result<(), protocol::DriverError> {
         args.added_mass_max.unwrap_or(args.added_mass_min),
     );
     model.expect_count = args.expect_count;
+    model.busy = Duration::from_micros(args.busy_microseconds);
     let mut options = ConnectOptions::new(
         &args.run_id,
         Timeouts {

@@ -4,7 +4,8 @@
 //! starts the pong side as a child, warms up, times `--iterations` round trips and prints one
 //! line: `RESULT {"values": N, "iterations": K, "median_us": …, "mean_us": …}`.
 //!
-//! Usage: raw-roundtrip [--values N] [--iterations K]   (used by scripts/bench)
+//! Usage: raw-roundtrip [--values N] [--iterations K] [--busy-microseconds B]
+//! (used by scripts/bench)
 
 use clap::Parser;
 use iceoryx2::prelude::*;
@@ -20,6 +21,12 @@ struct Args {
     /// Timed round trips (after 100 warm-up ones).
     #[arg(long, default_value_t = 2000)]
     iterations: usize,
+    /// The echoing side busy-waits this long before each echo, and the time is taken off
+    /// the round trip: the pinging side then sleeps as a coupler does while a solver
+    /// computes (a process idle for a millisecond wakes more slowly than one idle for
+    /// microseconds).
+    #[arg(long, default_value_t = 0)]
+    busy_microseconds: u64,
     /// Internal: run as the echoing side of the pair named NAME.
     #[arg(long, hide = true)]
     pong: Option<String>,
@@ -94,7 +101,7 @@ impl Ends {
     }
 }
 
-fn pong(name: &str, values: usize) -> anyhow::Result<()> {
+fn pong(name: &str, values: usize, busy: Duration) -> anyhow::Result<()> {
     let ends = ends(name, "back", "out", values)?;
     let mut buffer = Vec::with_capacity(values);
     while ends
@@ -104,6 +111,10 @@ fn pong(name: &str, values: usize) -> anyhow::Result<()> {
         if buffer.is_empty() {
             break;
         }
+        let start = Instant::now();
+        while start.elapsed() < busy {
+            std::hint::spin_loop();
+        }
         ends.send(&buffer)?;
     }
     Ok(())
@@ -112,12 +123,17 @@ fn pong(name: &str, values: usize) -> anyhow::Result<()> {
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     if let Some(name) = &args.pong {
-        return pong(name, args.values);
+        return pong(
+            name,
+            args.values,
+            Duration::from_micros(args.busy_microseconds),
+        );
     }
     let name = format!("fsi-raw-roundtrip-{}", std::process::id());
     let ends = ends(&name, "out", "back", args.values)?;
     let mut child = std::process::Command::new(std::env::current_exe()?)
         .args(["--pong", &name, "--values", &args.values.to_string()])
+        .args(["--busy-microseconds", &args.busy_microseconds.to_string()])
         .spawn()?;
     let payload: Vec<f64> = (0..args.values).map(|i| i as f64).collect();
     let mut buffer = Vec::with_capacity(args.values);
@@ -147,7 +163,7 @@ fn main() -> anyhow::Result<()> {
         );
         anyhow::ensure!(buffer.len() == args.values, "echo of the wrong length");
         if i >= 100 {
-            times.push(start.elapsed().as_secs_f64() * 1e6);
+            times.push(start.elapsed().as_secs_f64() * 1e6 - args.busy_microseconds as f64);
         }
     }
     ends.send(&[])?;
