@@ -316,7 +316,7 @@ pub fn json_number(path: &Path, key: &str) -> f64 {
 /// attributes to a node nor removes, and their names do not carry the run id. Returns how
 /// many appeared.
 pub fn assert_no_stale_resources(run_id: &str, before: &[String]) -> usize {
-    assert_no_stale_resources_but_creation(run_id, before, false)
+    assert_no_stale_resources_but_port_lifecycle(run_id, before, false)
 }
 
 /// As [`assert_no_stale_resources`]; with `in_port_lifecycle` (the run was killed during
@@ -325,7 +325,7 @@ pub fn assert_no_stale_resources(run_id: &str, before: &[String]) -> usize {
 /// instead of failing: iceoryx2 0.10 writes it before the service's static configuration,
 /// so a kill between the two leaves a segment that no node owns and whose name does not
 /// carry the service (seen once in about 150 start-up kills, twice in finishing kills).
-pub fn assert_no_stale_resources_but_creation(
+pub fn assert_no_stale_resources_but_port_lifecycle(
     run_id: &str,
     before: &[String],
     in_port_lifecycle: bool,

@@ -111,8 +111,7 @@ pub struct ModelFluid {
     pub added_mass_max: f64,
     /// Refuse a declaration with another particle count.
     pub expect_count: Option<usize>,
-    /// Busy-waits this long in every iteration: stands in for a solver's compute when the
-    /// round trip is measured (a process idle for a millisecond wakes more slowly).
+    /// Every iteration takes at least this long, busy (see [`busy_wait`]).
     pub busy: std::time::Duration,
     added_mass: Vec<f64>,
     previous: Vec<f64>,
@@ -165,9 +164,7 @@ impl FluidHandler for ModelFluid {
             forces[j] =
                 self.load - self.added_mass[j] * (velocities[j] - self.previous[j]) / info.dt;
         }
-        while start.elapsed() < self.busy {
-            std::hint::spin_loop();
-        }
+        busy_wait(start, self.busy);
         Ok(())
     }
 
@@ -184,5 +181,15 @@ impl FluidHandler for ModelFluid {
 
     fn finish(&mut self) -> Result<(), HandlerError> {
         Ok(())
+    }
+}
+
+/// Spins until `duration` has passed since `start`: a stand-in for a solver's compute when a
+/// round trip is measured, since a process that slept for a millisecond while its peer
+/// computed wakes more slowly than one that slept for microseconds (`raw-roundtrip
+/// --busy-microseconds`, `model-fluid --busy-microseconds`).
+pub fn busy_wait(start: std::time::Instant, duration: std::time::Duration) {
+    while start.elapsed() < duration {
+        std::hint::spin_loop();
     }
 }

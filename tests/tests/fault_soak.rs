@@ -20,7 +20,7 @@
 //! start-up timeout, naming it). NaN and wrong-length buffers are in `wire_checks.rs`.
 
 use fsi_tests::harness::{
-    Outcome, assert_no_stale_resources, assert_no_stale_resources_but_creation, bin,
+    Outcome, assert_no_stale_resources, assert_no_stale_resources_but_port_lifecycle, bin,
     csv_rows_so_far, read_csv, repo_root, serial, shm_entries, signal, start_real_roles,
     start_real_run, wait_all, wait_until,
 };
@@ -119,7 +119,7 @@ fn thirty_random_kills_of_the_real_processes_are_each_detected_within_3_s() {
     let roles = ["coupler", "fluid", "structure"];
     let mut detection: Vec<(Phase, &str, f64)> = Vec::new();
     // Files of nodes or services whose creation a start-up kill interrupted (see
-    // assert_no_stale_resources_but_creation).
+    // assert_no_stale_resources_but_port_lifecycle).
     let mut partial_nodes = 0;
     for trial in 0..TRIALS {
         let phase = [Phase::StartUp, Phase::Running, Phase::Finishing][trial % 3];
@@ -197,7 +197,7 @@ fn thirty_random_kills_of_the_real_processes_are_each_detected_within_3_s() {
         // clean-clone CI, trial 11 of seed 1797597496706180221 among them) is counted too.
         let in_port_lifecycle = matches!(phase, Phase::StartUp | Phase::Finishing);
         partial_nodes +=
-            assert_no_stale_resources_but_creation(&run_id, &before, in_port_lifecycle);
+            assert_no_stale_resources_but_port_lifecycle(&run_id, &before, in_port_lifecycle);
         detection.push((phase, victim, slowest));
     }
     println!(

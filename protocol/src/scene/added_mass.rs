@@ -282,12 +282,7 @@ end_support = "clamped"
 "#,
             back = channel + 0.04,
         );
-        let file =
-            std::env::temp_dir().join(format!("added-mass-{tag}-{}.toml", std::process::id()));
-        std::fs::write(&file, text).unwrap();
-        let scene = Scene::load(&file, &[]).expect("the 3D scene");
-        let _ = std::fs::remove_file(&file);
-        scene
+        Scene::parse(&text, Path::new(&format!("{tag}.toml")), &[]).expect("the 3D scene")
     }
 
     const BELOW: &str = "free_side = \"below\"";

@@ -111,10 +111,7 @@ fn pong(name: &str, values: usize, busy: Duration) -> anyhow::Result<()> {
         if buffer.is_empty() {
             break;
         }
-        let start = Instant::now();
-        while start.elapsed() < busy {
-            std::hint::spin_loop();
-        }
+        fsi_tests::model::busy_wait(Instant::now(), busy);
         ends.send(&buffer)?;
     }
     Ok(())
