@@ -44,6 +44,7 @@ fn norm(v: &[f64]) -> f64 {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    fluid_solver::allocator::keep_freed_memory();
     let args: Vec<String> = std::env::args().collect();
     let spacing: f64 = args.get(1).map_or(Ok(0.01), |s| s.parse())?;
     let steps: u64 = args.get(2).map_or(Ok(20), |s| s.parse())?;
@@ -96,6 +97,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         lu32.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(&mut x32, n, 1));
     }
     println!("LU f32 solve: {:.2} ms", 1e2 * t.elapsed().as_secs_f64());
+    for round in 0..3 {
+        let t = Instant::now();
+        let again = SymmetricLu::<f32>::new(a0)?;
+        println!(
+            "static-pivoting LU f32, round {round}: {:.1} ms",
+            1e3 * t.elapsed().as_secs_f64()
+        );
+        drop(again);
+    }
     let t = Instant::now();
     let symmetric = SymmetricLu::<f32>::new(a0)?;
     println!(
@@ -104,14 +114,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         symmetric.stored(),
         symmetric.perturbed
     );
+    let (largest, serial) = symmetric.split();
+    println!("two threads: larger part {largest:.3}, serial rest {serial:.3} of the entries");
     let mut z = vec![1.0; n];
     let t = Instant::now();
-    for _ in 0..10 {
+    for _ in 0..50 {
         symmetric.apply(&mut z);
     }
     println!(
         "static-pivoting LU f32 solve: {:.2} ms",
-        1e2 * t.elapsed().as_secs_f64()
+        20.0 * t.elapsed().as_secs_f64()
     );
     let apply32 = |z: &mut Vec<f64>| {
         let mut w: Vec<f32> = z.iter().map(|&v| v as f32).collect();
@@ -120,8 +132,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     // Richardson with the lagged LU: contraction factor per sweep.
     let p: Vec<f64> = (0..n).map(|i| 1.0 + (i as f64 * 0.37).sin()).collect();
-    for single in [false, true] {
-        println!("f32 LU: {single}");
+    for variant in ["partial f64", "partial f32", "static f32"] {
+        println!("LU: {variant}");
         for (k, a) in matrices.iter().enumerate().skip(1).step_by(4) {
             let same = a.columns == a0.columns;
             let mut b = vec![0.0; n];
@@ -133,7 +145,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut last = 1.0;
             for _ in 0..6 {
                 let mut z = r.clone();
-                if single {
+                if variant == "static f32" {
+                    symmetric.apply(&mut z);
+                } else if variant == "partial f32" {
                     apply32(&mut z);
                 } else {
                     lu.solve_transpose_in_place(faer::MatMut::from_column_major_slice_mut(

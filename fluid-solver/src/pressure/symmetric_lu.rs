@@ -15,17 +15,24 @@
 //! The symbolic analysis (ordering, elimination tree, supernodes) is faer's supernodal
 //! Cholesky analysis of the pattern of A + Aᵀ. The numeric factorisation is left-looking:
 //! every supernode gathers the updates of the supernodes below it in the elimination tree,
-//! then factors its diagonal block. It runs in f64 and stores the factors in f32 or f64
-//! ([`Stored`]); a solve works in the stored precision.
+//! then factors its columns by panels with faer's dense kernels. It runs in f64 and stores
+//! the factors in f32 or f64 ([`Stored`]); a solve works in the stored precision. The
+//! supernodes are numbered in postorder, so that two disjoint sets of subtrees can be
+//! factorised and solved on two threads ([`Schedule`]).
 
 use super::SparseMatrix;
 use faer::linalg::matmul::matmul;
+use faer::linalg::triangular_solve::solve_unit_lower_triangular_in_place;
+use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::sparse::SymbolicSparseColMat;
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, SymbolicCholeskyRaw, SymmetricOrdering, factorize_symbolic_cholesky,
 };
 use faer::{Accum, MatMut, MatRef, Par, Side};
+use rayon::prelude::*;
+use std::ops::Range;
+use std::sync::Mutex;
 
 /// The precision of the stored factors and of a solve.
 pub trait Stored:
@@ -90,6 +97,8 @@ pub struct SymmetricLu<T: Stored> {
     widest: usize,
     /// Pivots replaced by the static-pivoting threshold.
     pub perturbed: usize,
+    /// The supernodes shared between two threads.
+    schedule: Schedule,
 }
 
 impl<T: Stored> SymmetricLu<T> {
@@ -99,6 +108,16 @@ impl<T: Stored> SymmetricLu<T> {
         let mut lu = Self::analyse(matrix, &transpose)?;
         lu.factorise(matrix, &transpose)?;
         Ok(lu)
+    }
+
+    /// Shares of the stored entries in the larger of the two threads' parts and in the
+    /// serial rest (1 and 0: nothing runs in parallel).
+    pub fn split(&self) -> (f64, f64) {
+        if self.schedule.bins.is_empty() {
+            (1.0, 0.0)
+        } else {
+            (self.schedule.largest, self.schedule.serial)
+        }
     }
 
     /// Nonzeros stored in L and U (explicit zeros of the supernodes included).
@@ -132,23 +151,57 @@ impl<T: Stored> SymmetricLu<T> {
             return Err("faer chose a simplicial structure".into());
         };
         let count = supernodal.n_supernodes();
-        let mut begin: Vec<u32> = supernodal
-            .supernode_begin()
-            .iter()
-            .map(|&b| b as u32)
-            .collect();
-        begin.push(n as u32);
+        let old_begin = supernodal.supernode_begin();
+        let old_end = |s: usize| if s + 1 < count { old_begin[s + 1] } else { n };
         let pointers = supernodal.col_ptr_for_row_idx();
+        let old_rows = |s: usize| &supernodal.row_idx()[pointers[s]..pointers[s + 1]];
+        // Renumbered in a postorder of the supernodal elimination tree, so that every subtree
+        // is a contiguous range of supernodes and of columns (the threads' parts, [`Schedule`]);
+        // a postorder of the elimination tree leaves the factors' structure as it is.
+        let mut old_of_column = vec![0usize; n];
+        for s in 0..count {
+            old_of_column[old_begin[s]..old_end(s)].fill(s);
+        }
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); count];
+        let mut roots = Vec::new();
+        for s in 0..count {
+            match old_rows(s).iter().min() {
+                Some(&r) => children[old_of_column[r]].push(s),
+                None => roots.push(s),
+            }
+        }
+        let mut postorder = Vec::with_capacity(count);
+        let mut stack: Vec<(usize, usize)> = roots.iter().rev().map(|&r| (r, 0)).collect();
+        while let Some((s, next)) = stack.pop() {
+            if let Some(&child) = children[s].get(next) {
+                stack.push((s, next + 1));
+                stack.push((child, 0));
+            } else {
+                postorder.push(s);
+            }
+        }
+        if postorder.len() != count {
+            return Err("the supernodal elimination tree is not a forest".into());
+        }
+        let mut begin = Vec::with_capacity(count + 1);
+        let mut column = vec![0u32; n];
+        let mut renumbered = Vec::with_capacity(n);
+        for &old in &postorder {
+            begin.push(renumbered.len() as u32);
+            for c in old_begin[old]..old_end(old) {
+                column[c] = renumbered.len() as u32;
+                renumbered.push(order[c]);
+            }
+        }
+        begin.push(n as u32);
+        let order = renumbered;
         let mut rows_start = Vec::with_capacity(count + 1);
         let mut rows = Vec::with_capacity(pointers[count]);
         let (mut lower_start, mut upper_start) = (vec![0usize], vec![0usize]);
         let mut widest = 0;
-        for s in 0..count {
+        for (s, &old) in postorder.iter().enumerate() {
             rows_start.push(rows.len());
-            let mut below: Vec<u32> = supernodal.row_idx()[pointers[s]..pointers[s + 1]]
-                .iter()
-                .map(|&r| r as u32)
-                .collect();
+            let mut below: Vec<u32> = old_rows(old).iter().map(|&r| column[r]).collect();
             below.sort_unstable();
             let w = (begin[s + 1] - begin[s]) as usize;
             let o = below.len();
@@ -158,7 +211,12 @@ impl<T: Stored> SymmetricLu<T> {
             upper_start.push(upper_start[s] + o * w);
         }
         rows_start.push(rows.len());
+        let work: Vec<usize> = (0..count)
+            .map(|s| lower_start[s + 1] - lower_start[s] + upper_start[s + 1] - upper_start[s])
+            .collect();
+        let schedule = Schedule::new(&begin, &rows_start, &rows, &work, 2);
         Ok(Self {
+            schedule,
             order,
             begin,
             rows_start,
@@ -186,6 +244,8 @@ impl<T: Stored> SymmetricLu<T> {
     }
 
     /// Left-looking numeric factorisation in f64; `transpose` (Aᵀ) gives the columns of A.
+    /// The subtrees of [`Schedule`] are factorised first, on two threads where the pool has
+    /// them (in the same order and so to the same bits on one), then the rest.
     fn factorise(&mut self, matrix: &SparseMatrix, transpose: &SparseMatrix) -> Result<(), String> {
         let n = matrix.size();
         let count = self.supernodes();
@@ -194,186 +254,264 @@ impl<T: Stored> SymmetricLu<T> {
             position[o as usize] = i as u32;
         }
         let scale = matrix.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let tiny = f64::EPSILON.sqrt() * scale.max(f64::MIN_POSITIVE);
         let mut supernode_of = vec![0u32; n];
         for s in 0..count {
-            for c in self.begin[s]..self.begin[s + 1] {
-                supernode_of[c as usize] = s as u32;
-            }
+            supernode_of[self.begin[s] as usize..self.begin[s + 1] as usize].fill(s as u32);
         }
-        let mut lower = vec![0.0f64; self.lower_start[count]];
-        let mut upper = vec![0.0f64; self.upper_start[count]];
-        // Finished supernodes waiting to update supernode s, with the first of their rows
-        // that lies in s.
+        let context = Context {
+            matrix,
+            transpose,
+            position: &position,
+            supernode_of: &supernode_of,
+            tiny: f64::EPSILON.sqrt() * scale.max(f64::MIN_POSITIVE),
+        };
+        let (mut lower, mut upper) = WORK
+            .lock()
+            .map(|mut w| w.take())
+            .ok()
+            .flatten()
+            .unwrap_or_default();
+        zeroed(&mut lower, self.lower_start[count]);
+        zeroed(&mut upper, self.upper_start[count]);
         let mut pending: Vec<Vec<(u32, u32)>> = vec![Vec::new(); count];
-        let mut map = vec![0u32; n];
-        // Supernode whose rows `map` holds for an index (checks the structure).
-        let mut mapped = vec![u32::MAX; n];
-        let mut product: Vec<f64> = Vec::new();
-        let mut relative: Vec<usize> = Vec::new();
         let mut perturbed = 0;
-        for s in 0..count {
-            let (f, l, below) = self.supernode(s);
-            let (w, o) = (l - f, below.len());
-            let m = w + o;
-            for k in 0..w {
-                map[f + k] = k as u32;
-                mapped[f + k] = s as u32;
+        let schedule = &self.schedule;
+        let rest: Vec<usize> = if schedule.bins.is_empty() {
+            (0..count).collect()
+        } else {
+            // Every subtree's blocks are one stretch of `lower` and of `upper`.
+            let mut ranges: Vec<(usize, Range<usize>)> = schedule
+                .bins
+                .iter()
+                .enumerate()
+                .flat_map(|(b, bin)| bin.iter().map(move |r| (b, r.clone())))
+                .collect();
+            ranges.sort_unstable_by_key(|(_, r)| r.start);
+            let mut parts: Vec<Vec<Stretch>> =
+                (0..schedule.bins.len()).map(|_| Vec::new()).collect();
+            let (mut lower_left, mut upper_left) = (&mut lower[..], &mut upper[..]);
+            let (mut lower_at, mut upper_at) = (0, 0);
+            for (b, r) in ranges {
+                let (lower_from, lower_to) = (self.lower_start[r.start], self.lower_start[r.end]);
+                let (upper_from, upper_to) = (self.upper_start[r.start], self.upper_start[r.end]);
+                let (_, tail) = lower_left.split_at_mut(lower_from - lower_at);
+                let (lower_part, tail) = tail.split_at_mut(lower_to - lower_from);
+                lower_left = tail;
+                lower_at = lower_to;
+                let (_, tail) = upper_left.split_at_mut(upper_from - upper_at);
+                let (upper_part, tail) = tail.split_at_mut(upper_to - upper_from);
+                upper_left = tail;
+                upper_at = upper_to;
+                parts[b].push(Stretch {
+                    supernodes: r,
+                    lower: lower_part,
+                    upper: upper_part,
+                });
             }
-            for (i, &r) in below.iter().enumerate() {
-                map[r as usize] = (w + i) as u32;
-                mapped[r as usize] = s as u32;
-            }
-            let outside = |r: usize| {
-                format!("entry ({r}, {f}..{l}) of P A Pᵀ outside the symbolic structure")
-            };
-            let (done_lower, rest) = lower.split_at_mut(self.lower_start[s]);
-            let block = &mut rest[..m * w];
-            let (done_upper, rest) = upper.split_at_mut(self.upper_start[s]);
-            let block_upper = &mut rest[..o * w];
-            // Gather the supernode's columns (rows ≥ f) and rows (columns ≥ l) of P A Pᵀ.
-            for k in 0..w {
-                let original = self.order[f + k] as usize;
-                for e in transpose.row_offsets[original]..transpose.row_offsets[original + 1] {
-                    let r = position[transpose.columns[e]] as usize;
-                    if r >= f {
-                        if mapped[r] != s as u32 {
-                            return Err(outside(r));
-                        }
-                        block[map[r] as usize + k * m] += transpose.values[e];
-                    }
-                }
-                for e in matrix.row_offsets[original]..matrix.row_offsets[original + 1] {
-                    let c = position[matrix.columns[e]] as usize;
-                    if c >= l {
-                        if mapped[c] != s as u32 {
-                            return Err(outside(c));
-                        }
-                        block_upper[map[c] as usize - w + k * o] += matrix.values[e];
-                    }
-                }
-            }
-            // Updates from the finished supernodes d whose rows reach into s.
-            for (d, p) in std::mem::take(&mut pending[s]) {
-                let d = d as usize;
-                let p = p as usize;
-                let w_d = (self.begin[d + 1] - self.begin[d]) as usize;
-                let rows_d = &self.rows[self.rows_start[d]..self.rows_start[d + 1]];
-                let o_d = rows_d.len();
-                let m_d = w_d + o_d;
-                let lower_d = &done_lower[self.lower_start[d]..self.lower_start[d] + m_d * w_d];
-                let upper_d = &done_upper[self.upper_start[d]..self.upper_start[d] + o_d * w_d];
-                let q = p + rows_d[p..]
-                    .iter()
-                    .take_while(|&&r| (r as usize) < l)
-                    .count();
-                let l_d = MatRef::from_column_major_slice_with_stride(lower_d, m_d, w_d, m_d);
-                let u_d = MatRef::from_column_major_slice_with_stride(upper_d, o_d, w_d, o_d);
-                // L and the diagonal block: L(rows p.. of d, d) U(d, rows p..q of d).
-                let size = (o_d - p) * (q - p);
-                if product.len() < size {
-                    product.resize(size, 0.0);
-                }
-                matmul(
-                    MatMut::from_column_major_slice_mut(&mut product[..size], o_d - p, q - p),
-                    Accum::Replace,
-                    l_d.subrows(w_d + p, o_d - p),
-                    u_d.subrows(p, q - p).transpose(),
-                    1.0,
-                    Par::Seq,
-                );
-                // Where d's rows p.. sit in s's block, found once for both scatters.
-                relative.clear();
-                relative.extend(rows_d[p..].iter().map(|&r| map[r as usize] as usize));
-                let height = o_d - p;
-                for j in 0..q - p {
-                    let column = (rows_d[p + j] as usize - f) * m;
-                    let products = &product[j * height..(j + 1) * height];
-                    for (&r, &v) in relative.iter().zip(products) {
-                        block[r + column] -= v;
-                    }
-                }
-                // Uᵀ: U(d, rows q.. of d)ᵀ L(rows p..q of d, d)ᵀ.
-                if q < o_d {
-                    let size = (o_d - q) * (q - p);
-                    matmul(
-                        MatMut::from_column_major_slice_mut(&mut product[..size], o_d - q, q - p),
-                        Accum::Replace,
-                        u_d.subrows(q, o_d - q),
-                        l_d.subrows(w_d + p, q - p).transpose(),
-                        1.0,
-                        Par::Seq,
-                    );
-                    let height = o_d - q;
-                    for j in 0..q - p {
-                        let column = (rows_d[p + j] as usize - f) * o;
-                        let products = &product[j * height..(j + 1) * height];
-                        for (&r, &v) in relative[q - p..].iter().zip(products) {
-                            block_upper[r + column - w] -= v;
+            let results: Vec<Result<(usize, Vec<Vec<(u32, u32)>>), String>> = parts
+                .into_par_iter()
+                .map(|stretches| {
+                    let mut workspace = Workspace::new(n);
+                    let mut pending: Vec<Vec<(u32, u32)>> = vec![Vec::new(); count];
+                    let mut perturbed = 0;
+                    for stretch in stretches {
+                        let (lower_from, upper_from) = (
+                            self.lower_start[stretch.supernodes.start],
+                            self.upper_start[stretch.supernodes.start],
+                        );
+                        for s in stretch.supernodes {
+                            perturbed += self.factor_supernode(
+                                s,
+                                &context,
+                                (&mut *stretch.lower, lower_from),
+                                (&mut *stretch.upper, upper_from),
+                                &mut pending,
+                                &mut workspace,
+                            )?;
                         }
                     }
-                }
-                if q < o_d {
-                    pending[supernode_of[rows_d[q] as usize] as usize].push((d as u32, q as u32));
-                }
-            }
-            // Dense LU of the diagonal block, no interchanges.
-            for k in 0..w {
-                let mut pivot = block[k + k * m];
-                if pivot.abs() < tiny {
-                    pivot = if pivot < 0.0 { -tiny } else { tiny };
-                    block[k + k * m] = pivot;
-                    perturbed += 1;
-                }
-                for i in k + 1..w {
-                    block[i + k * m] /= pivot;
-                }
-                for j in k + 1..w {
-                    let u = block[k + j * m];
-                    if u != 0.0 {
-                        for i in k + 1..w {
-                            block[i + j * m] -= block[i + k * m] * u;
-                        }
-                    }
+                    Ok((perturbed, pending))
+                })
+                .collect();
+            // The updates the parts owe the rest, in the parts' order.
+            for result in results {
+                let (part_perturbed, part_pending) = result?;
+                perturbed += part_perturbed;
+                for &s in &schedule.rest {
+                    pending[s as usize].extend_from_slice(&part_pending[s as usize]);
                 }
             }
-            // L below the block: L_off U_D⁻¹, column by column.
-            for k in 0..w {
-                for j in 0..k {
-                    let u = block[j + k * m];
-                    if u != 0.0 {
-                        for i in w..m {
-                            block[i + k * m] -= block[i + j * m] * u;
-                        }
-                    }
-                }
-                let pivot = block[k + k * m];
-                for i in w..m {
-                    block[i + k * m] /= pivot;
-                }
-            }
-            // Uᵀ beside the block: (L_D⁻¹ U_off)ᵀ, column by column.
-            for k in 0..w {
-                for j in 0..k {
-                    let x = block[k + j * m];
-                    if x != 0.0 {
-                        for i in 0..o {
-                            block_upper[i + k * o] -= block_upper[i + j * o] * x;
-                        }
-                    }
-                }
-            }
-            if o > 0 {
-                pending[supernode_of[below[0] as usize] as usize].push((s as u32, 0));
-            }
+            schedule.rest.iter().map(|&s| s as usize).collect()
+        };
+        let mut workspace = Workspace::new(n);
+        for s in rest {
+            perturbed += self.factor_supernode(
+                s,
+                &context,
+                (&mut lower, 0),
+                (&mut upper, 0),
+                &mut pending,
+                &mut workspace,
+            )?;
         }
         self.lower = lower.iter().map(|&v| T::from_f64(v)).collect();
         self.upper = upper.iter().map(|&v| T::from_f64(v)).collect();
         self.perturbed = perturbed;
+        if let Ok(mut w) = WORK.lock() {
+            *w = Some((lower, upper));
+        }
         Ok(())
     }
 
-    /// z = A⁻¹ z in the stored precision.
+    /// Factorises supernode `s` in `lower` and `upper` (stretches of the f64 factors that
+    /// start at the given offsets and hold `s` and every supernode that updates it):
+    /// gathers its entries of P A Pᵀ, applies the updates `pending[s]` of the finished
+    /// supernodes below it, factors its columns and queues its own update of its parent.
+    /// Returns how many pivots it replaced.
+    fn factor_supernode(
+        &self,
+        s: usize,
+        context: &Context,
+        (lower, lower_from): (&mut [f64], usize),
+        (upper, upper_from): (&mut [f64], usize),
+        pending: &mut [Vec<(u32, u32)>],
+        workspace: &mut Workspace,
+    ) -> Result<usize, String> {
+        let Context {
+            matrix,
+            transpose,
+            position,
+            supernode_of,
+            tiny,
+        } = *context;
+        let Workspace {
+            map,
+            mapped,
+            product,
+            relative,
+        } = workspace;
+        let (f, l, below) = self.supernode(s);
+        let (w, o) = (l - f, below.len());
+        let m = w + o;
+        for k in 0..w {
+            map[f + k] = k as u32;
+            mapped[f + k] = s as u32;
+        }
+        for (i, &r) in below.iter().enumerate() {
+            map[r as usize] = (w + i) as u32;
+            mapped[r as usize] = s as u32;
+        }
+        let outside =
+            |r: usize| format!("entry ({r}, {f}..{l}) of P A Pᵀ outside the symbolic structure");
+        let (done_lower, rest) = lower.split_at_mut(self.lower_start[s] - lower_from);
+        let block = &mut rest[..m * w];
+        let (done_upper, rest) = upper.split_at_mut(self.upper_start[s] - upper_from);
+        let block_upper = &mut rest[..o * w];
+        // Gather the supernode's columns (rows ≥ f) and rows (columns ≥ l) of P A Pᵀ.
+        for k in 0..w {
+            let original = self.order[f + k] as usize;
+            for e in transpose.row_offsets[original]..transpose.row_offsets[original + 1] {
+                let r = position[transpose.columns[e]] as usize;
+                if r >= f {
+                    if mapped[r] != s as u32 {
+                        return Err(outside(r));
+                    }
+                    block[map[r] as usize + k * m] += transpose.values[e];
+                }
+            }
+            for e in matrix.row_offsets[original]..matrix.row_offsets[original + 1] {
+                let c = position[matrix.columns[e]] as usize;
+                if c >= l {
+                    if mapped[c] != s as u32 {
+                        return Err(outside(c));
+                    }
+                    block_upper[map[c] as usize - w + k * o] += matrix.values[e];
+                }
+            }
+        }
+        // Updates from the finished supernodes d whose rows reach into s.
+        for (d, p) in std::mem::take(&mut pending[s]) {
+            let d = d as usize;
+            let p = p as usize;
+            let w_d = (self.begin[d + 1] - self.begin[d]) as usize;
+            let rows_d = &self.rows[self.rows_start[d]..self.rows_start[d + 1]];
+            let o_d = rows_d.len();
+            let m_d = w_d + o_d;
+            let lower_d = &done_lower[self.lower_start[d] - lower_from..][..m_d * w_d];
+            let upper_d = &done_upper[self.upper_start[d] - upper_from..][..o_d * w_d];
+            let q = p + rows_d[p..]
+                .iter()
+                .take_while(|&&r| (r as usize) < l)
+                .count();
+            let l_d = MatRef::from_column_major_slice_with_stride(lower_d, m_d, w_d, m_d);
+            let u_d = MatRef::from_column_major_slice_with_stride(upper_d, o_d, w_d, o_d);
+            // L and the diagonal block: L(rows p.. of d, d) U(d, rows p..q of d).
+            let size = (o_d - p) * (q - p);
+            if product.len() < size {
+                product.resize(size, 0.0);
+            }
+            matmul(
+                MatMut::from_column_major_slice_mut(&mut product[..size], o_d - p, q - p),
+                Accum::Replace,
+                l_d.subrows(w_d + p, o_d - p),
+                u_d.subrows(p, q - p).transpose(),
+                1.0,
+                Par::Seq,
+            );
+            // Where d's rows p.. sit in s's block, found once for both scatters.
+            relative.clear();
+            relative.extend(rows_d[p..].iter().map(|&r| map[r as usize] as usize));
+            let height = o_d - p;
+            for j in 0..q - p {
+                let column = (rows_d[p + j] as usize - f) * m;
+                let products = &product[j * height..(j + 1) * height];
+                for (&r, &v) in relative.iter().zip(products) {
+                    block[r + column] -= v;
+                }
+            }
+            // Uᵀ: U(d, rows q.. of d)ᵀ L(rows p..q of d, d)ᵀ.
+            if q < o_d {
+                let size = (o_d - q) * (q - p);
+                matmul(
+                    MatMut::from_column_major_slice_mut(&mut product[..size], o_d - q, q - p),
+                    Accum::Replace,
+                    u_d.subrows(q, o_d - q),
+                    l_d.subrows(w_d + p, q - p).transpose(),
+                    1.0,
+                    Par::Seq,
+                );
+                let height = o_d - q;
+                for j in 0..q - p {
+                    let column = (rows_d[p + j] as usize - f) * o;
+                    let products = &product[j * height..(j + 1) * height];
+                    for (&r, &v) in relative[q - p..].iter().zip(products) {
+                        block_upper[r + column - w] -= v;
+                    }
+                }
+            }
+            if q < o_d {
+                pending[supernode_of[rows_d[q] as usize] as usize].push((d as u32, q as u32));
+            }
+        }
+        // The supernode's columns: unit L below the diagonal, U on and above it.
+        let perturbed = factor_columns(MatMut::from_column_major_slice_mut(block, m, w), tiny);
+        // Uᵀ beside the block: (L_D⁻¹ U_off)ᵀ.
+        if o > 0 {
+            let columns = MatRef::from_column_major_slice(block, m, w);
+            solve_unit_lower_triangular_in_place(
+                columns.subrows(0, w),
+                MatMut::from_column_major_slice_mut(block_upper, o, w).transpose_mut(),
+                Par::Seq,
+            );
+        }
+        if o > 0 {
+            pending[supernode_of[below[0] as usize] as usize].push((s as u32, 0));
+        }
+        Ok(perturbed)
+    }
+
+    /// z = A⁻¹ z in the stored precision. The subtrees of [`Schedule`] are solved on
+    /// two threads where the pool has them (to the same bits on one).
     pub fn apply(&self, z: &mut [f64]) {
         let mut y: Vec<T> = self
             .order
@@ -381,61 +519,362 @@ impl<T: Stored> SymmetricLu<T> {
             .map(|&o| T::from_f64(z[o as usize]))
             .collect();
         let mut scratch = vec![T::default(); self.widest];
-        let count = self.supernodes();
-        for s in 0..count {
-            let (f, l, below) = self.supernode(s);
-            let (w, o) = (l - f, below.len());
-            let m = w + o;
-            let block = &self.lower[self.lower_start[s]..self.lower_start[s + 1]];
-            for k in 0..w {
-                let v = y[f + k];
-                for i in k + 1..w {
-                    let x = block[i + k * m];
-                    y[f + i] -= x * v;
+        let schedule = &self.schedule;
+        if schedule.bins.is_empty() {
+            (0..self.supernodes()).for_each(|s| self.forward(s, &mut y, &mut scratch));
+            (0..self.supernodes())
+                .rev()
+                .for_each(|s| self.backward(s, &mut y, &mut scratch));
+        } else {
+            // Forward: each part on its own copy, in which the rest's columns start at zero
+            // and so collect exactly the part's updates to them.
+            let mut start = y.clone();
+            schedule
+                .rest_columns
+                .iter()
+                .for_each(|&c| start[c as usize] = T::default());
+            let parts: Vec<Vec<T>> = schedule
+                .bins
+                .par_iter()
+                .map(|bin| {
+                    let (mut own, mut scratch) = (start.clone(), vec![T::default(); self.widest]);
+                    bin.iter()
+                        .flat_map(|r| r.clone())
+                        .for_each(|s| self.forward(s, &mut own, &mut scratch));
+                    own
+                })
+                .collect();
+            self.gather(&parts, &mut y);
+            for &c in &schedule.rest_columns {
+                for part in &parts {
+                    y[c as usize] += part[c as usize];
                 }
             }
-            if o > 0 {
-                let t = &mut scratch[..o];
-                t.fill(T::default());
-                for k in 0..w {
-                    let v = y[f + k];
-                    let column = &block[w + k * m..m + k * m];
-                    t.iter_mut().zip(column).for_each(|(t, &x)| *t += x * v);
-                }
-                for (&r, &t) in below.iter().zip(t.iter()) {
-                    y[r as usize] -= t;
-                }
+            for &s in &schedule.rest {
+                self.forward(s as usize, &mut y, &mut scratch);
             }
-        }
-        for s in (0..count).rev() {
-            let (f, l, below) = self.supernode(s);
-            let (w, o) = (l - f, below.len());
-            let m = w + o;
-            let block = &self.lower[self.lower_start[s]..self.lower_start[s + 1]];
-            if o > 0 {
-                let t = &mut scratch[..o];
-                for (t, &r) in t.iter_mut().zip(below) {
-                    *t = y[r as usize];
-                }
-                let upper = &self.upper[self.upper_start[s]..self.upper_start[s + 1]];
-                for k in 0..w {
-                    let column = &upper[k * o..(k + 1) * o];
-                    y[f + k] -= dot(column, t);
-                }
+            // Backward: the rest first, then the parts, which only read the rest's columns.
+            for &s in schedule.rest.iter().rev() {
+                self.backward(s as usize, &mut y, &mut scratch);
             }
-            for k in (0..w).rev() {
-                y[f + k] /= block[k + k * m];
-                let v = y[f + k];
-                for i in 0..k {
-                    let x = block[i + k * m];
-                    y[f + i] -= x * v;
-                }
-            }
+            let parts: Vec<Vec<T>> = schedule
+                .bins
+                .par_iter()
+                .map(|bin| {
+                    let (mut own, mut scratch) = (y.clone(), vec![T::default(); self.widest]);
+                    bin.iter()
+                        .rev()
+                        .flat_map(|r| r.clone().rev())
+                        .for_each(|s| self.backward(s, &mut own, &mut scratch));
+                    own
+                })
+                .collect();
+            self.gather(&parts, &mut y);
         }
         for (&o, &v) in self.order.iter().zip(&y) {
             z[o as usize] = v.to_f64();
         }
     }
+
+    /// Copies every part's own columns from its copy into `y`.
+    fn gather(&self, parts: &[Vec<T>], y: &mut [T]) {
+        for (bin, part) in self.schedule.bins.iter().zip(parts) {
+            for r in bin {
+                let columns = self.begin[r.start] as usize..self.begin[r.end] as usize;
+                y[columns.clone()].copy_from_slice(&part[columns]);
+            }
+        }
+    }
+
+    /// Forward substitution of supernode `s`: its columns of L applied to `y`.
+    fn forward(&self, s: usize, y: &mut [T], scratch: &mut [T]) {
+        let (f, l, below) = self.supernode(s);
+        let (w, o) = (l - f, below.len());
+        let m = w + o;
+        let block = &self.lower[self.lower_start[s]..self.lower_start[s + 1]];
+        for k in 0..w {
+            let v = y[f + k];
+            for i in k + 1..w {
+                let x = block[i + k * m];
+                y[f + i] -= x * v;
+            }
+        }
+        if o > 0 {
+            let t = &mut scratch[..o];
+            t.fill(T::default());
+            for k in 0..w {
+                let v = y[f + k];
+                let column = &block[w + k * m..m + k * m];
+                t.iter_mut().zip(column).for_each(|(t, &x)| *t += x * v);
+            }
+            for (&r, &t) in below.iter().zip(t.iter()) {
+                y[r as usize] -= t;
+            }
+        }
+    }
+
+    /// Backward substitution of supernode `s`: its rows of U solved for in `y`.
+    fn backward(&self, s: usize, y: &mut [T], scratch: &mut [T]) {
+        let (f, l, below) = self.supernode(s);
+        let (w, o) = (l - f, below.len());
+        let m = w + o;
+        let block = &self.lower[self.lower_start[s]..self.lower_start[s + 1]];
+        if o > 0 {
+            let t = &mut scratch[..o];
+            for (t, &r) in t.iter_mut().zip(below) {
+                *t = y[r as usize];
+            }
+            let upper = &self.upper[self.upper_start[s]..self.upper_start[s + 1]];
+            for k in 0..w {
+                let column = &upper[k * o..(k + 1) * o];
+                y[f + k] -= dot(column, t);
+            }
+        }
+        for k in (0..w).rev() {
+            y[f + k] /= block[k + k * m];
+            let v = y[f + k];
+            for i in 0..k {
+                let x = block[i + k * m];
+                y[f + i] -= x * v;
+            }
+        }
+    }
+}
+
+/// The f64 factors of the last factorisation, kept for the next one. Fresh pages cost more
+/// than the factorisation's arithmetic where the two threads fault them in together
+/// (measured at 89 200 unknowns: the threads' parts took 690–850 ms on fresh memory and
+/// 250–290 ms on memory touched before); a kept array is only cleared.
+static WORK: Mutex<Option<(Vec<f64>, Vec<f64>)>> = Mutex::new(None);
+
+/// `v` as `len` zeros, its memory reused.
+fn zeroed(v: &mut Vec<f64>, len: usize) {
+    v.clear();
+    v.resize(len, 0.0);
+}
+
+/// What every supernode of a factorisation reads.
+#[derive(Clone, Copy)]
+struct Context<'a> {
+    matrix: &'a SparseMatrix,
+    transpose: &'a SparseMatrix,
+    /// Position in the factors of every unknown of A.
+    position: &'a [u32],
+    supernode_of: &'a [u32],
+    /// Smallest pivot kept.
+    tiny: f64,
+}
+
+/// Scratch of one thread of a factorisation.
+struct Workspace {
+    /// Row of an index within the supernode being factorised ...
+    map: Vec<u32>,
+    /// ... valid where `mapped` holds that supernode (checks the structure).
+    mapped: Vec<u32>,
+    product: Vec<f64>,
+    relative: Vec<usize>,
+}
+
+impl Workspace {
+    fn new(n: usize) -> Self {
+        Self {
+            map: vec![0; n],
+            mapped: vec![u32::MAX; n],
+            product: Vec::new(),
+            relative: Vec::new(),
+        }
+    }
+}
+
+/// A subtree's supernodes and their stretches of the f64 factors.
+struct Stretch<'a> {
+    supernodes: Range<usize>,
+    lower: &'a mut [f64],
+    upper: &'a mut [f64],
+}
+
+/// How the supernodes are shared between threads: disjoint subtrees of the elimination tree
+/// (each a contiguous range of supernodes: the analysis numbers them in postorder), grouped
+/// into bins of about equal work, and the rest — the supernodes above them, which their
+/// updates reach — done after them, one by one. Found greedily: from the roots, up to 256
+/// times, the largest subtree's root moves into the rest and its children into the bins
+/// (longest first into the lightest bin); the split kept is the one whose longest bin plus
+/// rest is shortest.
+#[derive(Debug, Default)]
+struct Schedule {
+    /// Every bin's subtrees, ascending.
+    bins: Vec<Vec<Range<usize>>>,
+    /// The other supernodes, ascending.
+    rest: Vec<u32>,
+    /// Their columns, ascending.
+    rest_columns: Vec<u32>,
+    /// Work (stored entries) of the largest bin, and of the rest, over the whole.
+    largest: f64,
+    serial: f64,
+}
+
+impl Schedule {
+    /// Splits the supernodes `begin`, with rows below their blocks `rows[rows_start[s]..]`
+    /// and `work[s]` stored entries each, for `parts` threads; empty (all serial) where no
+    /// split saves a tenth of the serial work or the numbering is not a postorder.
+    fn new(
+        begin: &[u32],
+        rows_start: &[usize],
+        rows: &[u32],
+        work: &[usize],
+        parts: usize,
+    ) -> Self {
+        let count = begin.len() - 1;
+        if parts < 2 || count < 2 {
+            return Self::default();
+        }
+        let mut supernode_of = vec![0u32; begin[count] as usize];
+        for s in 0..count {
+            supernode_of[begin[s] as usize..begin[s + 1] as usize].fill(s as u32);
+        }
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); count];
+        let mut roots = Vec::new();
+        let (mut below, mut first, mut size) = (
+            work.to_vec(),
+            (0..count).collect::<Vec<_>>(),
+            vec![1usize; count],
+        );
+        for s in 0..count {
+            if rows_start[s] == rows_start[s + 1] {
+                roots.push(s);
+                continue;
+            }
+            let parent = supernode_of[rows[rows_start[s]] as usize] as usize;
+            if parent <= s {
+                return Self::default();
+            }
+            children[parent].push(s);
+            below[parent] += below[s];
+            size[parent] += size[s];
+            first[parent] = first[parent].min(first[s]);
+        }
+        if (0..count).any(|s| s + 1 - first[s] != size[s]) {
+            return Self::default();
+        }
+        let total: usize = work.iter().sum();
+        let mut candidates = roots;
+        let mut rest: Vec<usize> = Vec::new();
+        let mut rest_work = 0;
+        let mut best: Option<(usize, Vec<Vec<usize>>, Vec<usize>)> = None;
+        for _ in 0..256 {
+            // Longest subtree first into the lightest bin.
+            let mut sorted = candidates.clone();
+            sorted.sort_unstable_by_key(|&c| std::cmp::Reverse(below[c]));
+            let mut bins: Vec<(usize, Vec<usize>)> = vec![(0, Vec::new()); parts];
+            for c in sorted {
+                let lightest = bins.iter_mut().min_by_key(|b| b.0).expect("parts ≥ 2");
+                lightest.0 += below[c];
+                lightest.1.push(c);
+            }
+            let cost = bins.iter().map(|b| b.0).max().unwrap_or(0) + rest_work;
+            if best.as_ref().is_none_or(|b| cost < b.0) {
+                best = Some((cost, bins.into_iter().map(|b| b.1).collect(), rest.clone()));
+            }
+            let Some(i) = (0..candidates.len()).max_by_key(|&i| below[candidates[i]]) else {
+                break;
+            };
+            let heaviest = candidates.swap_remove(i);
+            rest.push(heaviest);
+            rest_work += work[heaviest];
+            candidates.extend_from_slice(&children[heaviest]);
+        }
+        let Some((cost, bins, mut rest)) = best else {
+            return Self::default();
+        };
+        if cost as f64 > 0.9 * total as f64 {
+            return Self::default();
+        }
+        rest.sort_unstable();
+        let rest_columns = rest.iter().flat_map(|&s| begin[s]..begin[s + 1]).collect();
+        let largest = bins
+            .iter()
+            .map(|b| b.iter().map(|&c| below[c]).sum::<usize>())
+            .max()
+            .unwrap_or(0);
+        let mut bins: Vec<Vec<Range<usize>>> = bins
+            .into_iter()
+            .map(|b| b.into_iter().map(|c| first[c]..c + 1).collect())
+            .collect();
+        bins.iter_mut()
+            .for_each(|b| b.sort_unstable_by_key(|r| r.start));
+        Self {
+            bins,
+            rest: rest.iter().map(|&s| s as u32).collect(),
+            rest_columns,
+            largest: largest as f64 / total as f64,
+            serial: (cost - largest) as f64 / total as f64,
+        }
+    }
+}
+
+/// Panel width of [`factor_columns`].
+const PANEL: usize = 32;
+
+/// LU without interchanges of the m × w block of a supernode's columns, in place: the
+/// diagonal block becomes unit L below its diagonal and U on and above it, the rows below
+/// it L. Right-looking by panels of [`PANEL`] columns, so that most of the work is faer's
+/// triangular solves and matrix products. Pivots below `tiny` become ±`tiny`; returns how
+/// many did.
+fn factor_columns(mut block: MatMut<'_, f64>, tiny: f64) -> usize {
+    let (m, w) = (block.nrows(), block.ncols());
+    let mut perturbed = 0;
+    for k0 in (0..w).step_by(PANEL) {
+        let k1 = (k0 + PANEL).min(w);
+        for k in k0..k1 {
+            let mut pivot = block[(k, k)];
+            if pivot.abs() < tiny {
+                pivot = if pivot < 0.0 { -tiny } else { tiny };
+                block[(k, k)] = pivot;
+                perturbed += 1;
+            }
+            let inverse = pivot.recip();
+            block
+                .rb_mut()
+                .col_mut(k)
+                .subrows_mut(k + 1, m - k - 1)
+                .iter_mut()
+                .for_each(|x| *x *= inverse);
+            for j in k + 1..k1 {
+                let u = block[(k, j)];
+                if u != 0.0 {
+                    let (source, mut target) = block.rb_mut().split_at_col_mut(j);
+                    let source = source.rb().col(k).subrows(k + 1, m - k - 1);
+                    target
+                        .rb_mut()
+                        .col_mut(0)
+                        .subrows_mut(k + 1, m - k - 1)
+                        .iter_mut()
+                        .zip(source.iter())
+                        .for_each(|(t, &l)| *t -= l * u);
+                }
+            }
+        }
+        if k1 < w {
+            let (left, right) = block.rb_mut().split_at_col_mut(k1);
+            let panel = left.rb().subcols(k0, k1 - k0);
+            let (mut top, mut rest) = right.split_at_row_mut(k1);
+            let mut u12 = top.rb_mut().subrows_mut(k0, k1 - k0);
+            solve_unit_lower_triangular_in_place(
+                panel.subrows(k0, k1 - k0),
+                u12.rb_mut(),
+                Par::Seq,
+            );
+            matmul(
+                rest.rb_mut(),
+                Accum::Add,
+                panel.subrows(k1, m - k1),
+                u12.rb(),
+                -1.0,
+                Par::Seq,
+            );
+        }
+    }
+    perturbed
 }
 
 /// The upper triangle (diagonal included) of the pattern of A + Aᵀ, CSC, from A and Aᵀ:
@@ -536,6 +975,44 @@ mod tests {
         assert!(error < 1e-4, "largest error {error:e}");
         // And it is not the identity: without the solve the error is O(1).
         assert!(exact.iter().zip(&b).any(|(e, b)| (e - b).abs() > 0.1));
+    }
+
+    /// The two threads' parts: a real split, an f64 solve as exact as an LU can be, and the
+    /// same bits on one thread as on two.
+    #[test]
+    fn shares_the_tree_between_two_threads_to_the_same_bits() {
+        let a = convection_diffusion(60);
+        let n = a.size();
+        let exact: Vec<f64> = (0..n).map(|i| (0.3 * i as f64).sin() + 2.0).collect();
+        let mut b = vec![0.0; n];
+        a.multiply(&exact, &mut b);
+        let solve = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("pool");
+            pool.install(|| {
+                let lu = SymmetricLu::<f64>::new(&a).expect("factorised");
+                let mut x = b.clone();
+                lu.apply(&mut x);
+                (lu.split(), lu.lower.clone(), x)
+            })
+        };
+        let ((largest, serial), lower, x) = solve(2);
+        // Two parts of at most 60 % of the entries each, a rest of at most a third.
+        assert!(largest < 0.6 && serial < 0.34, "split {largest} / {serial}");
+        let error = exact
+            .iter()
+            .zip(&x)
+            .map(|(e, x)| (e - x).abs())
+            .fold(0.0, f64::max);
+        assert!(error < 1e-10, "largest error {error:e}");
+        let (_, lower_one, x_one) = solve(1);
+        assert!(
+            lower == lower_one,
+            "factors differ between one and two threads"
+        );
+        assert!(x == x_one, "solutions differ between one and two threads");
     }
 
     /// A zero pivot, which row interchanges would avoid, is replaced and counted, and the
