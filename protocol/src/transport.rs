@@ -26,8 +26,14 @@ pub enum TransportError {
     Setup { what: String, detail: String },
     /// A peer did not connect within the start-up timeout.
     StartupTimeout { missing: Vec<Role>, seconds: f64 },
-    /// A peer's process is gone (crashed, killed or exited).
-    PeerLost { peer: Role },
+    /// A peer's process is gone (crashed, killed or exited). `also` are the other peers
+    /// found gone at the same check, `absent` those that had not connected yet (at start-up
+    /// one lost peer may have left because another had died before this process saw it).
+    PeerLost {
+        peer: Role,
+        also: Vec<Role>,
+        absent: Vec<Role>,
+    },
     /// A live peer did not answer within the reply timeout.
     PeerHung { peer: Role, seconds: f64 },
     /// A peer aborted the run.
@@ -56,8 +62,22 @@ impl fmt::Display for TransportError {
                     names.join(", ")
                 )
             }
-            TransportError::PeerLost { peer } => {
-                write!(f, "lost participant `{}`: its process is gone", peer.name())
+            TransportError::PeerLost { peer, also, absent } => {
+                if also.is_empty() {
+                    write!(f, "lost participant `{}`: its process is gone", peer.name())?;
+                } else {
+                    let others: Vec<_> = also.iter().map(|r| format!("`{}`", r.name())).collect();
+                    write!(
+                        f,
+                        "lost participants `{}` and {}: their processes are gone",
+                        peer.name(),
+                        others.join(" and ")
+                    )?;
+                }
+                for r in absent {
+                    write!(f, "; `{}` had not connected yet", r.name())?;
+                }
+                Ok(())
             }
             TransportError::PeerHung { peer, seconds } => {
                 write!(
@@ -603,13 +623,24 @@ impl Endpoint {
             // The peers may already have met, refused the run and left: their Abort is read
             // here (anything else that arrived early is kept for later).
             self.take_early_messages()?;
-            if let Some(gone) = self
+            let gone: Vec<Role> = self
                 .peers
                 .iter()
                 .zip(seen)
-                .find(|(p, seen)| *seen && missing.contains(&p.role))
-            {
-                return Err(TransportError::PeerLost { peer: gone.0.role });
+                .filter(|(p, seen)| *seen && missing.contains(&p.role))
+                .map(|(p, _)| p.role)
+                .collect();
+            if let Some((&peer, also)) = gone.split_first() {
+                let absent = missing
+                    .iter()
+                    .filter(|r| !gone.contains(r))
+                    .copied()
+                    .collect();
+                return Err(TransportError::PeerLost {
+                    peer,
+                    also: also.to_vec(),
+                    absent,
+                });
             }
             if start.elapsed() > self.timeouts.startup {
                 let missing = if missing.is_empty() {
@@ -817,16 +848,64 @@ impl Endpoint {
         }
     }
 
-    /// Reports a peer whose process is gone. Dead nodes are cleaned up on the way, which also
+    /// Reports the peers whose processes are gone. Dead nodes are cleaned up on the way, which also
     /// removes their stale shared memory.
     pub fn check_peers(&self) -> Result<(), TransportError> {
         remove_aborted_segments();
         let _ = self.node.try_cleanup_dead_nodes();
-        for peer in &self.peers {
-            if !peer.departed && peer.data.dynamic_config().number_of_publishers() == 0 {
-                return Err(TransportError::PeerLost { peer: peer.role });
-            }
+        let gone: Vec<Role> = self
+            .peers
+            .iter()
+            .filter(|p| !p.departed && p.data.dynamic_config().number_of_publishers() == 0)
+            .map(|p| p.role)
+            .collect();
+        match gone.split_first() {
+            Some((&peer, also)) => Err(TransportError::PeerLost {
+                peer,
+                also: also.to_vec(),
+                absent: Vec::new(),
+            }),
+            None => Ok(()),
         }
-        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A loss report names every peer found gone and every one not yet connected, so that
+    /// a cascade at start-up (a peer that left because another had died) still names the
+    /// one that died.
+    #[test]
+    fn a_loss_names_every_peer_gone_and_every_one_absent() {
+        let one = TransportError::PeerLost {
+            peer: Role::Fluid,
+            also: Vec::new(),
+            absent: Vec::new(),
+        };
+        assert_eq!(
+            one.to_string(),
+            "lost participant `fluid`: its process is gone"
+        );
+        let cascade = TransportError::PeerLost {
+            peer: Role::Fluid,
+            also: Vec::new(),
+            absent: vec![Role::Coupler],
+        };
+        assert_eq!(
+            cascade.to_string(),
+            "lost participant `fluid`: its process is gone; `coupler` had not connected yet"
+        );
+        let both = TransportError::PeerLost {
+            peer: Role::Coupler,
+            also: vec![Role::Fluid],
+            absent: Vec::new(),
+        };
+        assert_eq!(
+            both.to_string(),
+            "lost participants `coupler` and `fluid`: their processes are gone"
+        );
+        assert_eq!(both.status(), Status::PeerLost);
     }
 }
