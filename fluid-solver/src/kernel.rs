@@ -23,7 +23,6 @@ impl From<protocol::scene::fluid::KernelKind> for KernelShape {
 
 /// A kernel of a given shape, smoothing length and dimension.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(from = "KernelFields", into = "KernelFields")]
 pub struct Kernel {
     /// Kernel shape.
     pub shape: KernelShape,
@@ -31,34 +30,6 @@ pub struct Kernel {
     pub smoothing_length: f64,
     /// Normalisation σ (1/m^D) so that ∫ W dV = 1.
     normalisation: f64,
-    /// 1/h and σ/h², so that an evaluation (once per pair and stage) divides nothing: the
-    /// two divisions were a third of the kernel's time in a profile of the resting tank.
-    inverse_h: f64,
-    gradient_scale: f64,
-}
-
-/// What a [`Kernel`] stores in a checkpoint (the rest follows from it).
-#[derive(Serialize, Deserialize)]
-struct KernelFields {
-    shape: KernelShape,
-    smoothing_length: f64,
-    normalisation: f64,
-}
-
-impl From<KernelFields> for Kernel {
-    fn from(f: KernelFields) -> Self {
-        Self::with_normalisation(f.shape, f.smoothing_length, f.normalisation)
-    }
-}
-
-impl From<Kernel> for KernelFields {
-    fn from(k: Kernel) -> Self {
-        Self {
-            shape: k.shape,
-            smoothing_length: k.smoothing_length,
-            normalisation: k.normalisation,
-        }
-    }
 }
 
 impl Kernel {
@@ -72,17 +43,10 @@ impl Kernel {
             (KernelShape::CubicSpline, 2) => 10.0 / (7.0 * PI * hd),
             (KernelShape::CubicSpline, _) => 1.0 / (PI * hd),
         };
-        Self::with_normalisation(shape, smoothing_length, normalisation)
-    }
-
-    fn with_normalisation(shape: KernelShape, smoothing_length: f64, normalisation: f64) -> Self {
-        let h = smoothing_length;
         Self {
             shape,
             smoothing_length,
             normalisation,
-            inverse_h: 1.0 / h,
-            gradient_scale: normalisation / (h * h),
         }
     }
 
@@ -93,7 +57,7 @@ impl Kernel {
 
     /// W(r) (1/m^D).
     pub fn value(&self, r: f64) -> f64 {
-        let q = r * self.inverse_h;
+        let q = r / self.smoothing_length;
         if q >= 2.0 {
             return 0.0;
         }
@@ -127,11 +91,12 @@ impl Kernel {
 
     /// F(r) = W′(r) / r (1/m^(D+2)), so that ∇ᵢWᵢⱼ = F (xᵢ − xⱼ). F ≤ 0 and finite at r = 0.
     pub fn gradient_factor(&self, r: f64) -> f64 {
-        let q = r * self.inverse_h;
+        let h = self.smoothing_length;
+        let q = r / h;
         if q >= 2.0 {
             return 0.0;
         }
-        let s = self.gradient_scale;
+        let s = self.normalisation / (h * h);
         match self.shape {
             KernelShape::WendlandC2 => -5.0 * s * (1.0 - 0.5 * q).powi(3),
             KernelShape::CubicSpline if q < 1.0 => s * (-3.0 + 2.25 * q),
