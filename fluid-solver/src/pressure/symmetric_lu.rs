@@ -533,17 +533,7 @@ impl<T: Stored> SymmetricLu<T> {
                 .rest_columns
                 .iter()
                 .for_each(|&c| start[c as usize] = T::default());
-            let parts: Vec<Vec<T>> = schedule
-                .bins
-                .par_iter()
-                .map(|bin| {
-                    let (mut own, mut scratch) = (start.clone(), vec![T::default(); self.widest]);
-                    bin.iter()
-                        .flat_map(|r| r.clone())
-                        .for_each(|s| self.forward(s, &mut own, &mut scratch));
-                    own
-                })
-                .collect();
+            let parts = self.on_parts(&start, false);
             self.gather(&parts, &mut y);
             for &c in &schedule.rest_columns {
                 for part in &parts {
@@ -557,23 +547,35 @@ impl<T: Stored> SymmetricLu<T> {
             for &s in schedule.rest.iter().rev() {
                 self.backward(s as usize, &mut y, &mut scratch);
             }
-            let parts: Vec<Vec<T>> = schedule
-                .bins
-                .par_iter()
-                .map(|bin| {
-                    let (mut own, mut scratch) = (y.clone(), vec![T::default(); self.widest]);
-                    bin.iter()
-                        .rev()
-                        .flat_map(|r| r.clone().rev())
-                        .for_each(|s| self.backward(s, &mut own, &mut scratch));
-                    own
-                })
-                .collect();
+            let parts = self.on_parts(&y, true);
             self.gather(&parts, &mut y);
         }
         for (&o, &v) in self.order.iter().zip(&y) {
             z[o as usize] = v.to_f64();
         }
+    }
+
+    /// Each part's forward substitution (or, `backward`, its backward substitution in
+    /// reverse order) on its own copy of `y`, the parts in parallel; returns the copies.
+    fn on_parts(&self, y: &[T], backward: bool) -> Vec<Vec<T>> {
+        self.schedule
+            .bins
+            .par_iter()
+            .map(|bin| {
+                let (mut own, mut scratch) = (y.to_vec(), vec![T::default(); self.widest]);
+                if backward {
+                    bin.iter()
+                        .rev()
+                        .flat_map(|r| r.clone().rev())
+                        .for_each(|s| self.backward(s, &mut own, &mut scratch));
+                } else {
+                    bin.iter()
+                        .flat_map(|r| r.clone())
+                        .for_each(|s| self.forward(s, &mut own, &mut scratch));
+                }
+                own
+            })
+            .collect()
     }
 
     /// Copies every part's own columns from its copy into `y`.
