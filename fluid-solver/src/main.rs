@@ -119,7 +119,9 @@ fn integrate<const D: usize>(
     let probes = scene.fluid()?.probes.clone();
     let mut output = OutputWriter::new(out, scene.output.fields_every, probes)?;
     output.maybe_write_fields(&solver)?;
-    output.write_probes(&solver)?;
+    if scene.output.probes_every != Some(0) {
+        output.write_probes(&solver)?;
+    }
     let started = std::time::Instant::now();
     let mut last_log = std::time::Instant::now();
     let fixed_steps = time.steps();
@@ -157,7 +159,9 @@ fn integrate<const D: usize>(
         }
         progress.steps = solver.step;
         progress.time = solver.time;
-        output.write_probes(&solver)?;
+        if protocol::checkpoint::due(scene.output.probes_every.unwrap_or(1), solver.step) {
+            output.write_probes(&solver)?;
+        }
         output.maybe_write_fields(&solver)?;
         if last_log.elapsed().as_secs_f64() > scene.output.progress_seconds {
             tracing::info!(step = solver.step, time = solver.time, dt, "progress");

@@ -1,5 +1,5 @@
 //! Output files: particle fields as VTU every N steps with a `fluid.pvd` time file for
-//! ParaView, the stage timing as `fluid-timing.json`, and (standalone) `fluid-probes.csv`.
+//! ParaView, the stage timing as `fluid-timing.json`, and `fluid-probes.csv` (every `output.probes_every` steps).
 
 use crate::error::FluidError;
 use crate::particles::{Kind, Particles};
@@ -55,6 +55,37 @@ impl OutputWriter {
     /// Continues the frame list of a run resumed from a checkpoint.
     pub fn restore_frames(&mut self, frames: Vec<(f64, String)>) {
         self.frames = frames;
+    }
+
+    /// Continues `fluid-probes.csv` of a run resumed from a checkpoint at `time`: the rows
+    /// up to `time` are kept, the later ones (written by the run after its checkpoint) are
+    /// dropped, and new rows are appended. `volume_error` is measured against the density
+    /// at the restart.
+    pub fn resume_probes(&mut self, time: f64) -> Result<(), FluidError> {
+        let path = self.directory.join("fluid-probes.csv");
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            return Ok(());
+        };
+        let kept: String = text
+            .lines()
+            .enumerate()
+            .filter(|(n, line)| {
+                *n == 0
+                    || line
+                        .split(',')
+                        .next()
+                        .and_then(|t| t.parse::<f64>().ok())
+                        .is_some_and(|t| t <= time * (1.0 + 1e-12))
+            })
+            .map(|(_, line)| format!("{line}\n"))
+            .collect();
+        std::fs::write(&path, &kept).map_err(io(&path))?;
+        let file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .map_err(io(&path))?;
+        self.probes = Some(csv::Writer::from_writer(file));
+        Ok(())
     }
 
     /// Writes the fields if `step` is a multiple of the cadence (step 0 included).

@@ -131,6 +131,7 @@ impl<const D: usize> FluidHandler for FluidParticipant<D> {
             Some(dir) => {
                 let (restored, frames) = self.restore(dir, &solver)?;
                 output.restore_frames(frames);
+                output.resume_probes(restored.time)?;
                 tracing::info!(
                     step = restored.step,
                     "resuming from the checkpoint {}",
@@ -172,6 +173,10 @@ impl<const D: usize> FluidHandler for FluidParticipant<D> {
         solver.accept(info, velocities, positions, volumes)?;
         if let Some(output) = self.output.as_mut() {
             output.maybe_write_fields(solver)?;
+            let every = self.scene.output.probes_every.unwrap_or(0);
+            if protocol::checkpoint::due(every, solver.step) {
+                output.write_probes(solver)?;
+            }
         }
         self.checkpoint_if_due()?;
         Ok(())

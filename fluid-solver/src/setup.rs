@@ -38,6 +38,7 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
         pressure_lu_pivoting: fluid.pressure_lu_pivoting,
         courant: scene.time.courant,
         density_relaxation: fluid.density_relaxation,
+        pressure_peak_limit: fluid.pressure_peak_limit,
         reference_number_density: kernel.lattice_sum(info.spacing, info.dimension),
     };
     let stages = Stages {

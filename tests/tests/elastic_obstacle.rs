@@ -7,13 +7,11 @@
 //! (Walhorn et al. 2005, Idelsohn et al. 2008, Liu et al. 2013, Meduri et al. 2018,
 //! Ryzhakov et al. 2010; digitised from their figures, about ±2 mm): every step converges;
 //! the obstacle stays at rest until the front arrives and starts to move when theirs do
-//! (0.14–0.17 s); at t = 0.2 s its top is displaced downstream at least as far as the
-//! smallest of their values there, less the digitisation error.
-//!
-//! Not asserted, because it does not hold yet: the upper end of their range. This run
-//! gives 47.2 mm at 0.2 s against 30.3–41.7 mm, and the displacement grows as Δt shrinks
-//! (61.4 mm at Δt = 5e-5 s), which the published computations do not show; see
-//! docs/hard-cases.md §8b.
+//! (0.14–0.17 s); at t = 0.2 s its top is displaced downstream within the range of their
+//! values there, widened by the digitisation error: 42.4 mm measured against 30.3–41.7 mm
+//! (28.3–43.7 mm with the error). Before the pressure-peak cap
+//! (docs/free-surface-stability.md §2) the run gave 47.2–49.7 mm, and 61.4 mm at
+//! Δt = 5e-5 s; with it 46.3 mm at 5e-5 s (docs/hard-cases.md §8b).
 
 use fsi_tests::harness::{column, read_csv, real_run, repo_root};
 use std::collections::BTreeMap;
@@ -110,7 +108,7 @@ fn the_elastic_obstacle_starts_to_bend_when_the_published_computations_do() {
     );
     let slack = 2e-3;
     assert!(
-        tip >= low - slack,
+        (low - slack..=high + slack).contains(&tip),
         "top displaced by {tip:e} m at 0.2 s, published {low:e} … {high:e} m"
     );
 }

@@ -3,7 +3,9 @@
 //!
 //! * dam break (scenes/dam-break.toml) against Martin & Moyce (1952), 40 particles across
 //!   the column (40 against 80 in an ignored full-resolution test);
-//! * sloshing (scenes/sloshing.toml): the first standing wave against linear theory.
+//! * sloshing (scenes/sloshing.toml): the first standing wave against linear theory;
+//! * a collapsing column in a closed tank (scenes/collapsing-column.toml) at two time steps:
+//!   the energy budget and the independence of the flow from Δt.
 //!
 //! The full-resolution figures are in docs/free-surface-stability.md.
 
@@ -411,4 +413,56 @@ fn sloshing_period_follows_linear_theory() {
         .fold(f64::NEG_INFINITY, f64::max);
     println!("sloshing: largest energy rise {rise:.3e} J (wave energy {wave_energy:.3} J)");
     assert!(rise < 0.05 * wave_energy, "energy rose by {rise:.3e} J");
+}
+
+/// The collapsing column of scenes/collapsing-column.toml (d = 4 mm, 2 701 fluid particles)
+/// to t = 0.13 s, before the surge reaches the right wall, at Δt = 1e-4 and 5e-5 s: the
+/// total energy never more than 1 % above its initial value (+0.39 and +0.57 % measured) and
+/// the kinetic energy at 0.13 s the same at both steps within 3 % (20.29 and 20.55 J). Without
+/// the pressure-peak cap (`fluid.pressure_peak_limit = false`) the tip of the surge throws
+/// particles up: +5.1 % and +35 %, 22.5 and 39.4 J (docs/free-surface-stability.md §2).
+#[test]
+fn collapsing_column_keeps_its_energy_at_two_time_steps() {
+    let mut kinetic = Vec::new();
+    for dt in ["1.0e-4", "5.0e-5"] {
+        let step = format!("time.step={dt}");
+        let rows = standalone(
+            &format!("collapsing-column-{dt}"),
+            "collapsing-column.toml",
+            &[&step, "time.end=0.13"],
+        );
+        let time = column(&rows, "time");
+        let energy: Vec<f64> = column(&rows, "kinetic_energy")
+            .iter()
+            .zip(column(&rows, "potential_energy"))
+            .map(|(k, p)| k + p)
+            .collect();
+        let rise = energy.iter().fold(f64::NEG_INFINITY, |m, e| m.max(*e)) / energy[0] - 1.0;
+        let last = *column(&rows, "kinetic_energy").last().expect("rows");
+        println!(
+            "collapsing column, Δt = {dt}: to t = {:.3} s largest energy rise {:+.2} %, kinetic \
+             energy {last:.2} J",
+            time.last().expect("rows"),
+            100.0 * rise
+        );
+        assert!(
+            (time.last().expect("rows") - 0.13).abs() < 1e-9,
+            "Δt = {dt}: the run ended at t = {:?}",
+            time.last()
+        );
+        assert!(
+            rise < 0.01,
+            "Δt = {dt}: energy rose by {:.2} %",
+            100.0 * rise
+        );
+        kinetic.push(last);
+    }
+    let change = (kinetic[1] - kinetic[0]) / kinetic[0];
+    assert!(
+        change.abs() < 0.03,
+        "kinetic energy at t = 0.13 s: {:.2} J at Δt = 1e-4 s, {:.2} J at 5e-5 s ({:+.1} %)",
+        kinetic[0],
+        kinetic[1],
+        100.0 * change
+    );
 }

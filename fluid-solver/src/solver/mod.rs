@@ -78,6 +78,10 @@ pub struct Settings {
     /// σ⁰, the lattice number density the density-invariance term restores.
     #[serde(default)]
     pub reference_number_density: f64,
+    /// Cap the reference pressure of first-order rows' gradients at their neighbours'
+    /// largest (`fluid.pressure_peak_limit`; checkpoints written before it resume without).
+    #[serde(default)]
+    pub pressure_peak_limit: bool,
 }
 
 fn default_courant() -> f64 {

@@ -3,6 +3,7 @@
 use super::frame::StepFrame;
 use super::{FluidSolver, check_finite};
 use crate::error::FluidError;
+use crate::operators::Order;
 use rayon::prelude::*;
 
 impl<const D: usize> FluidSolver<D> {
@@ -42,18 +43,51 @@ impl<const D: usize> FluidSolver<D> {
                 (0..D).map(|a| n[a] * g[a]).sum::<f64>() > super::frame::FLOOR_COSINE * g_norm
             })
         };
+        let own = self.reference_pressure(frame, i);
         let gradient = frame.operators.gradient(&frame.neighbours, i, |j| {
             if free && j >= nf && j < start && floor(j) {
-                return pressure[j].max(0.0) - pressure[i];
+                return pressure[j].max(0.0) - own;
             }
             if j < start {
-                return pressure[j] - pressure[i];
+                return pressure[j] - own;
             }
             let xj = particles.x(j);
             let a = &acceleration[(j - start) * D..(j - start + 1) * D];
             rho * (0..D).map(|c| (g[c] - a[c]) * (xj[c] - xi[c])).sum::<f64>()
         });
         std::array::from_fn(|c| frame.predicted[i * D + c] - dt / rho * gradient[c])
+    }
+
+    /// The pressure p_i that fluid particle `i`'s gradient ⟨∇p⟩_i = Σ_j g_ij (p_j − p_i)
+    /// is taken relative to. On a first-order row that is not free-surface (a truncated,
+    /// one-sided neighbourhood: the free-surface band, the tip of a sheet) with
+    /// `fluid.pressure_peak_limit` it is capped at the largest pressure of its fluid and
+    /// wall neighbours. The gradient holds the self-term −p_i Σ_j g_ij, and Σ_j g_ij =
+    /// L_i⁻¹ Σ_j w_ij r_ij points from i towards its neighbours' centroid: a particle whose
+    /// pressure stands above all its neighbours' is driven into them, which compresses its
+    /// neighbourhood and raises its pressure again at the next step
+    /// (docs/free-surface-stability.md §2, "The tip's pressure peak"). Where p_i lies within
+    /// its neighbours' range — any smooth field, the hydrostatic band — nothing changes.
+    pub(super) fn reference_pressure(&self, frame: &StepFrame<D>, i: usize) -> f64 {
+        let pressure = &frame.pressure;
+        let nf = self.particles.fluid_count;
+        let limited = self.settings.pressure_peak_limit
+            && i < nf
+            && !frame.free_surface[i]
+            && frame.operators.order[i] == Order::First;
+        if !limited {
+            return pressure[i];
+        }
+        let start = self.particles.fictitious_start();
+        let top = frame
+            .neighbours
+            .of(i)
+            .iter()
+            .map(|&j| j as usize)
+            .filter(|&j| j < start)
+            .map(|j| pressure[j])
+            .fold(f64::NEG_INFINITY, f64::max);
+        pressure[i].min(top)
     }
 
     /// Eq. 20 on the fluid particles next to the body, where the forces need it.

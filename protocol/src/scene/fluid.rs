@@ -309,6 +309,16 @@ pub struct Fluid {
     #[serde(default = "default_density_relaxation")]
     #[schemars(range(min = 0.0, max = 1.0))]
     pub density_relaxation: f64,
+    /// Limit pressure peaks in the projection: on first-order rows that are not on the free
+    /// surface (truncated neighbourhoods: the free-surface band, thin sheets) the pressure
+    /// a particle's gradient is taken relative to is capped at the largest pressure of its
+    /// neighbours. Without the cap a particle whose pressure stands above all its
+    /// neighbours' is driven into them by the gradient's self-term, and the peak grows step
+    /// by step (the tip of a dam break's surge; docs/free-surface-stability.md §2). It
+    /// changes nothing where a particle's pressure lies within its neighbours' range.
+    /// Default true.
+    #[serde(default = "default_true")]
+    pub pressure_peak_limit: bool,
     /// `collisions`: pairs of fluid particles closer than this fraction of the spacing that
     /// approach each other collide, in [0.05, 0.99]. Default 0.7.
     #[serde(default = "default_collision_distance")]
@@ -413,6 +423,7 @@ impl Default for Fluid {
             wall_contact: WallContact::default(),
             shifting_coefficient: default_shifting_coefficient(),
             density_relaxation: default_density_relaxation(),
+            pressure_peak_limit: true,
             collision_distance: default_collision_distance(),
             collision_restitution: default_collision_restitution(),
             conditioning_floor: default_conditioning_floor(),

@@ -200,6 +200,13 @@ pub struct Output {
     #[serde(default)]
     #[schemars(range(min = 0))]
     pub checkpoint_every: u64,
+    /// Append a row to `fluid-probes.csv` every this many steps; 0 = never. Default: every
+    /// step in a fluid-only run, never in a coupled one (each row costs a neighbour search,
+    /// about a tenth of a coupled step). The columns include the total fluid force on the
+    /// fictitious particles (`force_x`, …), the load the structure receives.
+    #[serde(default)]
+    #[schemars(range(min = 0))]
+    pub probes_every: Option<u64>,
 }
 
 fn default_progress_seconds() -> f64 {
@@ -213,6 +220,7 @@ impl Default for Output {
             fields_every: 0,
             progress_seconds: default_progress_seconds(),
             checkpoint_every: 0,
+            probes_every: None,
         }
     }
 }
