@@ -1,7 +1,7 @@
 //! `scenes/elastic-obstacle.toml` through the three real processes at CI size: the dam
-//! break onto an elastic obstacle of Walhorn et al. (2005), to t = 0.2 s, at d = 4 mm (three
-//! particles across the obstacle; the column is then 37 × 73 particles, 0.148 m instead of
-//! 0.146 m wide). The full resolution and the whole history are in docs/hard-cases.md §8b.
+//! break onto an elastic obstacle of Walhorn et al. (2005), to t = 0.2 s, at d = 4 mm and
+//! Δt = 1e-4 s (three particles across the obstacle; the column is then 37 × 73 particles,
+//! 0.148 m instead of 0.146 m wide). The full resolution and the whole history are in docs/hard-cases.md §8b.
 //!
 //! Checked against the published computations of docs/data/elastic-obstacle-references.csv
 //! (Walhorn et al. 2005, Idelsohn et al. 2008, Liu et al. 2013, Meduri et al. 2018,
@@ -46,6 +46,7 @@ fn interpolate(points: &[(f64, f64)], at: f64) -> f64 {
 fn the_elastic_obstacle_starts_to_bend_when_the_published_computations_do() {
     let sets: Vec<String> = [
         "scene.spacing=0.004",
+        "time.step=1.0e-4",
         "time.end=0.2",
         "output.fields_every=0",
     ]
