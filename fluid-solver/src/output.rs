@@ -1,5 +1,6 @@
 //! Output files: particle fields as VTU every N steps with a `fluid.pvd` time file for
-//! ParaView, the stage timing as `fluid-timing.json`, and `fluid-probes.csv` (every `output.probes_every` steps).
+//! ParaView, the stage timing as `fluid-timing.json`, and `fluid-probes.csv` (every
+//! `output.probes_every` steps).
 
 use crate::error::FluidError;
 use crate::particles::{Kind, Particles};

@@ -1,7 +1,8 @@
 //! `scenes/elastic-obstacle.toml` through the three real processes at CI size: the dam
 //! break onto an elastic obstacle of Walhorn et al. (2005), to t = 0.2 s, at d = 4 mm and
 //! Δt = 1e-4 s (three particles across the obstacle; the column is then 37 × 73 particles,
-//! 0.148 m instead of 0.146 m wide). The full resolution and the whole history are in docs/hard-cases.md §8b.
+//! 0.148 m instead of 0.146 m wide). The full resolution and the whole history are in
+//! docs/hard-cases.md §8b.
 //!
 //! Checked against the published computations of docs/data/elastic-obstacle-references.csv
 //! (Walhorn et al. 2005, Idelsohn et al. 2008, Liu et al. 2013, Meduri et al. 2018,

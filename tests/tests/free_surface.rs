@@ -150,10 +150,8 @@ fn energy_rise(surge: &Surge, rows: &[HashMap<String, String>], until: f64) -> f
 /// The front of one run within 10 % of Martin & Moyce for 0.5 ≤ T ≤ 3 after their clock
 /// alignment, with a clock shift of less than 0.3 (the gate's opening); the volume kept to
 /// `volume` up to T = 3 and the energy never above its initial value by more than `energy`
-/// (fractions) up to T = 1.5. Later the tip of the surge throws particles off in events
-/// that add energy (docs/free-surface-stability.md) and depend on round-off — a change of
-/// the last bits moved the rise at T = 3 from +5 % to +32 % — so no bound there is
-/// reproducible.
+/// (fractions) up to T = 3 (to T = 1.5 before the pressure-peak cap removed the tip events,
+/// docs/free-surface-stability.md §2).
 fn check_dam_break(
     across: u32,
     surge: &Surge,
@@ -178,9 +176,9 @@ fn check_dam_break(
         .collect();
     let change = column(rows, "volume_error");
     let drift = within.iter().fold(0.0f64, |m, &i| m.max(change[i].abs()));
-    let rise = energy_rise(surge, rows, 1.5);
+    let rise = energy_rise(surge, rows, 3.0);
     println!(
-        "{across} across: volume drift {:.2} % (to T = 3), largest energy rise {:+.2} % (to T = 1.5)",
+        "{across} across: volume drift {:.2} % (to T = 3), largest energy rise {:+.2} % (to T = 3)",
         100.0 * drift,
         100.0 * rise
     );
@@ -197,11 +195,9 @@ fn check_dam_break(
 }
 
 /// Dam break, square column, 40 particles across: the front against Martin & Moyce, the
-/// volume within 2 % to T = 3 (1.1–1.5 % measured), the energy within issue #10's 1 % of
-/// its initial value to T = 1.5 (+0.52–0.53 % measured over five time steps 1.98–2.02e-4 s;
-/// +0.9–1.0 % before the density-invariance term corrected the positions and floors bore
-/// free-surface particles, which this bound now fails). The issue asks for 1 % to T = 3;
-/// not met in every run yet (tip events after T = 2.7 in two of five).
+/// volume within 2 % to T = 3 (1.15 % measured), the energy within issue #10's 1 % of its
+/// initial value to T = 3 (+0.52 % measured; before the pressure-peak cap tip events after
+/// T = 2.5 raised it to +1.15 %, and in two of five runs at Δt = 1.98–2.02e-4 s by 5–87 %).
 #[test]
 fn dam_break_front_follows_martin_and_moyce() {
     let (surge, rows) = dam_break(40);
@@ -239,8 +235,10 @@ fn dam_break_with_the_multigrid_preconditioner_follows_martin_and_moyce() {
 /// Full resolution (by hand: `cargo test --release -p fsi-tests --test free_surface --
 /// --ignored`, ~20 min): 40 and 80 across, each against Martin & Moyce, and within 3 % of
 /// each other for 0.8 ≤ T ≤ 3. The target of issue #10, not met yet: as the scene stands,
-/// 80 across blows up at T = 2.3; with the `collisions` effect it runs to T = 3.3 but its
-/// front leads Martin & Moyce by 15 % at T = 2.87 (docs/free-surface-stability.md §2).
+/// With the pressure-peak cap 80 across runs to T = 2.92 (energy +0.25 %), where an interior
+/// particle driven through the floor's face stops it; with the `collisions` effect it runs to
+/// T = 3.28 within 8.2 % of Martin & Moyce and within 2.8 % of 40 across
+/// (docs/free-surface-stability.md §2).
 #[test]
 #[ignore = "full resolution, ~20 min"]
 fn dam_break_converges_between_40_and_80_across() {
