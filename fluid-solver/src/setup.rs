@@ -55,8 +55,9 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
         }),
         // The wall normals need the particles: see `solver`.
         walls: fluid.has(Effect::Walls).then(|| Walls {
-            normals: Vec::new(),
             attached: fluid.wall_contact == WallContact::Attached,
+            separation: fluid.wall_separation * info.spacing,
+            ..Walls::default()
         }),
         bodies: fluid
             .has(Effect::FictitiousBodies)
@@ -206,7 +207,12 @@ pub fn solver<const D: usize>(
         crate::declaration::check(scene, geometry, &particles)?;
     }
     if let Some(walls) = &stages.walls {
-        stages.walls = Some(Walls::new(&particles, &settings.kernel, walls.attached));
+        stages.walls = Some(Walls::new(
+            &particles,
+            &settings.kernel,
+            walls.attached,
+            walls.separation,
+        ));
     }
     Ok(FluidSolver::new(settings, stages, particles))
 }

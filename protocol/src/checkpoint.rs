@@ -13,8 +13,10 @@ use std::fs;
 use std::io;
 use std::path::{Path, PathBuf};
 
-/// Layout version of the files; a checkpoint of another version is refused.
-pub const FORMAT: u32 = 1;
+/// Layout version of the files; a checkpoint of another version is refused. Raised when a
+/// participant's state changes its layout (bincode is not self-describing): 2 since the
+/// fluid's walls keep their depths and separation distance.
+pub const FORMAT: u32 = 2;
 
 /// What every checkpoint file holds besides the state itself.
 #[derive(Debug, Serialize, serde::Deserialize)]
@@ -207,7 +209,10 @@ mod tests {
         let e = read::<(Vec<f64>, u64)>(&dir, "fluid")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("expected format 1 of `fluid`"), "{e}");
+        assert!(
+            e.contains(&format!("expected format {FORMAT} of `fluid`")),
+            "{e}"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -15,6 +15,19 @@
 //! particle its own hydrostatic continuation into the wall, also above the water line;
 //! `docs/free-surface-stability.md`.)
 //!
+//! **Separation** (`fluid.wall_separation`, off by default; 1.5 spacings where a scene or
+//! `--set` asks for it). Where the liquid has left a
+//! wall, the air between them is at p = 0, but the extrapolation above would still hand the
+//! wall particle the pressure of the nearest liquid: in the corner of a drained column the
+//! walls echoed one interior particle 0.74 d off the wall, its row saw no pressure
+//! difference towards them, and the one-sided gradient of its fluid neighbours drove a
+//! runaway (docs/free-surface-stability.md §2, "The corner event"). With the option, a wall
+//! particle none of whose sources comes closer than the separation distance to the wall's face layer, along
+//! the wall particle's normal, has no sources: p_w = 0. Liquid touching a wall sits
+//! one spacing from the face layer, so nothing changes where it does. Not the default: in
+//! the elastic obstacle at d = 4 mm it adds energy at the impact (measured there too), so it
+//! stays an option until that is understood.
+//!
 //! **Viscosity.** In the viscous term a wall particle takes the no-slip mirror of the fluid
 //! velocity around it, −Σ_f ω_wf u_f ([`WallFrame::mirrored_velocity`]).
 //!
@@ -49,6 +62,15 @@ pub struct Walls {
     /// normal velocity, not only the part into the wall.
     #[serde(default)]
     pub attached: bool,
+    /// How far every wall particle lies below the outermost wall particle around it, along
+    /// its normal (m; `wall_count`): 0 in the layer that faces the fluid, one spacing in the
+    /// next.
+    #[serde(default)]
+    pub depth: Vec<f64>,
+    /// Separation distance (m; 0 = off): a wall particle none of whose fluid sources lies
+    /// within it of the wall's face layer, along the normal, extrapolates no pressure.
+    #[serde(default)]
+    pub separation: f64,
 }
 
 /// Step-frozen wall data: the fluid particles each wall particle's pressure extrapolates from.
@@ -127,7 +149,13 @@ impl WallFrame {
 impl Walls {
     /// Normals of the wall particles of `particles`: the direction from each wall particle to
     /// the kernel-weighted centroid of its wall neighbours.
-    pub fn new<const D: usize>(particles: &Particles<D>, kernel: &Kernel, attached: bool) -> Self {
+    /// `separation` is the separation distance in metres (0: off).
+    pub fn new<const D: usize>(
+        particles: &Particles<D>,
+        kernel: &Kernel,
+        attached: bool,
+        separation: f64,
+    ) -> Self {
         let (nf, nw) = (particles.fluid_count, particles.wall_count);
         let walls_only: Vec<([f64; D], f64)> = (nf..nf + nw)
             .map(|w| (particles.x(w), particles.volume[w]))
@@ -145,7 +173,28 @@ impl Walls {
                 n.into_iter().map(move |v| v * scale)
             })
             .collect();
-        Self { normals, attached }
+        let depth: Vec<f64> = (0..nw)
+            .into_par_iter()
+            .map(|w| {
+                let xw = set.x(w);
+                neighbours
+                    .of(w)
+                    .iter()
+                    .map(|&v| {
+                        let xv = set.x(v as usize);
+                        (0..D)
+                            .map(|a| (xw[a] - xv[a]) * normals[w * D + a])
+                            .sum::<f64>()
+                    })
+                    .fold(0.0, f64::max)
+            })
+            .collect();
+        Self {
+            normals,
+            attached,
+            depth,
+            separation,
+        }
     }
 
     /// Normal of wall particle `w` (0-based among the walls).
@@ -174,6 +223,17 @@ impl Walls {
                     })
                     .filter(|&(_, weight)| weight > 0.0)
                     .collect();
+                let n = self.normal::<D>(w - nf);
+                let wall_side = |f: u32| {
+                    let xf = particles.x(f as usize);
+                    (0..D).map(|a| (xw[a] - xf[a]) * n[a]).sum::<f64>() - self.depth[w - nf]
+                };
+                if self.separation > 0.0
+                    && n.iter().any(|&v| v != 0.0)
+                    && !list.iter().any(|&(f, _)| wall_side(f) < self.separation)
+                {
+                    list.clear();
+                }
                 let total: f64 = list.iter().map(|e| e.1).sum();
                 list.iter_mut().for_each(|e| e.1 /= total);
                 let head: f64 = list
@@ -259,5 +319,78 @@ impl Walls {
         }
         let length = normal.iter().map(|v| v * v).sum::<f64>().sqrt();
         (length > 0.0).then(|| (std::array::from_fn(|a| normal[a] / length), closest))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::KernelShape;
+
+    const D_SPACING: f64 = 0.01;
+
+    /// A floor of four layers of wall particles (at y = −d/2 … −7d/2, as the scenes' floors) under one
+    /// fluid particle at height `y`, and the walls' extrapolation sources with the
+    /// separation rule at 1.5 spacings.
+    fn floor_under(y: f64) -> (Walls, WallFrame, usize) {
+        let d = D_SPACING;
+        let mut wall = Vec::new();
+        for layer in 0..4 {
+            for k in -6..=6 {
+                wall.push(([k as f64 * d, -(layer as f64 + 0.5) * d], d * d));
+            }
+        }
+        let particles = Particles::<2>::from_parts(&[([0.0, y], d * d)], &wall, &[]);
+        let kernel = Kernel::new(KernelShape::WendlandC2, 1.3 * d, 2);
+        let neighbours = Neighbours::build(&particles, kernel.support_radius());
+        let walls = Walls::new(&particles, &kernel, false, 1.5 * d);
+        let stencil = Stencil {
+            particles: &particles,
+            neighbours: &neighbours,
+            kernel: &kernel,
+        };
+        let frame = walls.frame(stencil, [0.0, -9.81]);
+        (walls, frame, wall.len())
+    }
+
+    #[test]
+    fn a_wall_extrapolates_from_the_liquid_on_it_and_not_from_liquid_that_left_it() {
+        let d = D_SPACING;
+        // Resting on the floor (one spacing above the face layer): every wall particle
+        // within the kernel support extrapolates from it, the deeper layers too.
+        let (walls, resting, count) = floor_under(0.5 * d);
+        let centre = 6; // the face-layer particle under the fluid particle
+        assert!((walls.depth[centre]).abs() < 1e-12);
+        assert!((walls.depth[centre + 13] - d).abs() < 1e-12);
+        // (The third and fourth layers lie beyond the kernel support of liquid on the floor.)
+        let wet = (0..count)
+            .filter(|&w| !resting.sources(w).is_empty())
+            .count();
+        // Within the support 2.6 d: five particles of the face layer, three of the next.
+        assert_eq!(wet, 8);
+        assert_eq!(resting.sources(centre + 13).len(), 1);
+        // Lifted to 1.6 spacings above the face layer: a gap of air under it, so no wall
+        // particle echoes its pressure.
+        let (_, lifted, _) = floor_under(1.1 * d);
+        assert!((0..count).all(|w| lifted.sources(w).is_empty()));
+        // 1.4 spacings: still in contact.
+        let (_, near, _) = floor_under(0.9 * d);
+        assert!(!near.sources(centre).is_empty());
+        // The rule off: the lifted particle is echoed as before.
+        let d2 = D_SPACING;
+        let particles = Particles::<2>::from_parts(
+            &[([0.0, 1.1 * d2], d2 * d2)],
+            &[([0.0, -0.5 * d2], d2 * d2), ([d2, -0.5 * d2], d2 * d2)],
+            &[],
+        );
+        let kernel = Kernel::new(KernelShape::WendlandC2, 1.3 * d2, 2);
+        let neighbours = Neighbours::build(&particles, kernel.support_radius());
+        let off = Walls::new(&particles, &kernel, false, 0.0);
+        let stencil = Stencil {
+            particles: &particles,
+            neighbours: &neighbours,
+            kernel: &kernel,
+        };
+        assert_eq!(off.frame(stencil, [0.0, -9.81]).sources(0).len(), 1);
     }
 }

@@ -294,6 +294,16 @@ pub struct Fluid {
     /// How free-surface particles meet walls: `inelastic` (default) or `attached`.
     #[serde(default)]
     pub wall_contact: WallContact,
+    /// `walls`: a wall particle none of whose fluid neighbours comes closer to the wall's
+    /// face layer than this many spacings, measured along the wall normal, takes p = 0 —
+    /// the air's pressure — instead of echoing the fluid it has separated from. 0 (the rule
+    /// off) or in [1, 3]; 1.5 is the value measured (a fluid particle touching the wall sits
+    /// one spacing from the face layer). Default 0: the rule removes the collapsing column's
+    /// corner event but adds energy at the elastic obstacle's impact at d = 4 mm
+    /// (docs/free-surface-stability.md §2).
+    #[serde(default = "default_wall_separation")]
+    #[schemars(range(min = 0.0, max = 3.0))]
+    pub wall_separation: f64,
     /// Particle shifting coefficient A of δr = −A h |u| Δt ∇C (Lind et al. 2012 with the
     /// velocity scaling of Skillen et al. 2013), in [0, 10]. Default 2.
     #[serde(default = "default_shifting_coefficient")]
@@ -387,6 +397,9 @@ fn default_shifting_coefficient() -> f64 {
 fn default_density_relaxation() -> f64 {
     0.01
 }
+fn default_wall_separation() -> f64 {
+    0.0
+}
 fn default_collision_distance() -> f64 {
     0.7
 }
@@ -421,6 +434,7 @@ impl Default for Fluid {
             free_surface_threshold: default_free_surface_threshold(),
             free_surface_cone_angle: default_free_surface_cone_angle(),
             wall_contact: WallContact::default(),
+            wall_separation: default_wall_separation(),
             shifting_coefficient: default_shifting_coefficient(),
             density_relaxation: default_density_relaxation(),
             pressure_peak_limit: true,
@@ -510,6 +524,17 @@ impl Fluid {
             0.0,
             90.0,
         )?;
+        check.within("fluid.wall_separation", self.wall_separation, 0.0, 3.0)?;
+        if self.wall_separation > 0.0 && self.wall_separation < 1.0 {
+            return Err(check.error(
+                "fluid.wall_separation",
+                format!(
+                    "must be 0 (off) or in [1, 3] spacings: below one spacing the walls \
+                     would let go of the liquid resting on them (got {})",
+                    self.wall_separation
+                ),
+            ));
+        }
         check.within(
             "fluid.shifting_coefficient",
             self.shifting_coefficient,
@@ -790,6 +815,19 @@ max = [1.15, 0.0]
                     "fluid.collision_restitution=1.5",
                     "fluid.collision_restitution",
                 ),
+            ],
+        );
+    }
+
+    #[test]
+    fn wall_separation_outside_off_or_one_to_three_spacings_names_the_key() {
+        test_support::assert_each_names_its_key(
+            TANK,
+            "tank.toml",
+            &[
+                ("fluid.wall_separation=0.5", "fluid.wall_separation"),
+                ("fluid.wall_separation=4.0", "fluid.wall_separation"),
+                ("fluid.wall_separation=-1.0", "fluid.wall_separation"),
             ],
         );
     }
