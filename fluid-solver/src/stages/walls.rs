@@ -24,9 +24,9 @@
 //! runaway (docs/free-surface-stability.md §2, "The corner event"). With the option, a wall
 //! particle none of whose sources comes closer than the separation distance to the wall's face layer, along
 //! the wall particle's normal, has no sources: p_w = 0. Liquid touching a wall sits
-//! one spacing from the face layer, so nothing changes where it does. Not the default: in
-//! the elastic obstacle at d = 4 mm it adds energy at the impact (measured there too), so it
-//! stays an option until that is understood.
+//! one spacing from the face layer, so nothing changes where it does. Not the default: the
+//! flow it changes meets a pressure spike in the jet at the elastic obstacle's face at
+//! d = 4 mm (measured there too, away from every wall), so it stays an option.
 //!
 //! **Viscosity.** In the viscous term a wall particle takes the no-slip mirror of the fluid
 //! velocity around it, −Σ_f ω_wf u_f ([`WallFrame::mirrored_velocity`]).

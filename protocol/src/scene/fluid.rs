@@ -299,8 +299,8 @@ pub struct Fluid {
     /// the air's pressure — instead of echoing the fluid it has separated from. 0 (the rule
     /// off) or in [1, 3]; 1.5 is the value measured (a fluid particle touching the wall sits
     /// one spacing from the face layer). Default 0: the rule removes the collapsing column's
-    /// corner event but adds energy at the elastic obstacle's impact at d = 4 mm
-    /// (docs/free-surface-stability.md §2).
+    /// corner event, but with it the elastic obstacle at d = 4 mm meets a pressure spike at
+    /// the obstacle's face (docs/free-surface-stability.md §2).
     #[serde(default = "default_wall_separation")]
     #[schemars(range(min = 0.0, max = 3.0))]
     pub wall_separation: f64,
