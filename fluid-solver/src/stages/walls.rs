@@ -15,18 +15,17 @@
 //! particle its own hydrostatic continuation into the wall, also above the water line;
 //! `docs/free-surface-stability.md`.)
 //!
-//! **Separation** (`fluid.wall_separation`, off by default; 1.5 spacings where a scene or
-//! `--set` asks for it). Where the liquid has left a
-//! wall, the air between them is at p = 0, but the extrapolation above would still hand the
-//! wall particle the pressure of the nearest liquid: in the corner of a drained column the
-//! walls echoed one interior particle 0.74 d off the wall, its row saw no pressure
-//! difference towards them, and the one-sided gradient of its fluid neighbours drove a
-//! runaway (docs/free-surface-stability.md §2, "The corner event"). With the option, a wall
-//! particle none of whose sources comes closer than the separation distance to the wall's face layer, along
-//! the wall particle's normal, has no sources: p_w = 0. Liquid touching a wall sits
-//! one spacing from the face layer, so nothing changes where it does. Not the default: the
-//! flow it changes meets a pressure spike in the jet at the elastic obstacle's face at
-//! d = 4 mm (measured there too, away from every wall), so it stays an option.
+//! **Separation** (`fluid.wall_separation`, off by default; measured at 1.5 spacings). Where
+//! the liquid has left a wall, the air between them is at p = 0, but the extrapolation above
+//! would still hand the wall particle the pressure of the nearest liquid: in the corner of a
+//! drained column the walls echoed one interior particle 0.74 d off the wall, its row saw no
+//! pressure difference towards them, and the one-sided gradient of its fluid neighbours
+//! drove a runaway (docs/free-surface-stability.md §2, "The corner event"). With the option,
+//! a wall particle none of whose sources comes closer than the separation distance to the
+//! wall's face layer, along the wall particle's normal, has no sources: p_w = 0. Liquid
+//! touching a wall sits one spacing from the face layer, so nothing changes where it does.
+//! Not the default: the flow it changes meets a pressure spike in the jet at the elastic
+//! obstacle's face at d = 4 mm (measured there too, away from every wall).
 //!
 //! **Viscosity.** In the viscous term a wall particle takes the no-slip mirror of the fluid
 //! velocity around it, −Σ_f ω_wf u_f ([`WallFrame::mirrored_velocity`]).
@@ -64,7 +63,7 @@ pub struct Walls {
     pub attached: bool,
     /// How far every wall particle lies below the outermost wall particle around it, along
     /// its normal (m; `wall_count`): 0 in the layer that faces the fluid, one spacing in the
-    /// next.
+    /// next. Empty when `separation` is 0, the only place it is read.
     #[serde(default)]
     pub depth: Vec<f64>,
     /// Separation distance (m; 0 = off): a wall particle none of whose fluid sources lies
@@ -148,8 +147,8 @@ impl WallFrame {
 
 impl Walls {
     /// Normals of the wall particles of `particles`: the direction from each wall particle to
-    /// the kernel-weighted centroid of its wall neighbours.
-    /// `separation` is the separation distance in metres (0: off).
+    /// the kernel-weighted centroid of its wall neighbours; with a separation distance
+    /// `separation` (m, 0: off) also the wall particles' depths below the face layer.
     pub fn new<const D: usize>(
         particles: &Particles<D>,
         kernel: &Kernel,
@@ -173,22 +172,19 @@ impl Walls {
                 n.into_iter().map(move |v| v * scale)
             })
             .collect();
-        let depth: Vec<f64> = (0..nw)
-            .into_par_iter()
-            .map(|w| {
-                let xw = set.x(w);
-                neighbours
-                    .of(w)
-                    .iter()
-                    .map(|&v| {
-                        let xv = set.x(v as usize);
-                        (0..D)
-                            .map(|a| (xw[a] - xv[a]) * normals[w * D + a])
-                            .sum::<f64>()
-                    })
-                    .fold(0.0, f64::max)
-            })
-            .collect();
+        let depth: Vec<f64> = if separation > 0.0 {
+            (0..nw)
+                .into_par_iter()
+                .map(|w| {
+                    let n: [f64; D] = std::array::from_fn(|a| normals[w * D + a]);
+                    let (xw, rows) = (set.x(w), neighbours.of(w).iter());
+                    rows.map(|&v| offset_along(&xw, &set.x(v as usize), &n))
+                        .fold(0.0, f64::max)
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         Self {
             normals,
             attached,
@@ -223,16 +219,16 @@ impl Walls {
                     })
                     .filter(|&(_, weight)| weight > 0.0)
                     .collect();
-                let n = self.normal::<D>(w - nf);
-                let wall_side = |f: u32| {
-                    let xf = particles.x(f as usize);
-                    (0..D).map(|a| (xw[a] - xf[a]) * n[a]).sum::<f64>() - self.depth[w - nf]
-                };
-                if self.separation > 0.0
-                    && n.iter().any(|&v| v != 0.0)
-                    && !list.iter().any(|&(f, _)| wall_side(f) < self.separation)
-                {
-                    list.clear();
+                if self.separation > 0.0 {
+                    let n = self.normal::<D>(w - nf);
+                    let gap = |f: u32| {
+                        offset_along(&xw, &particles.x(f as usize), &n) - self.depth[w - nf]
+                    };
+                    if n.iter().any(|&v| v != 0.0)
+                        && !list.iter().any(|&(f, _)| gap(f) < self.separation)
+                    {
+                        list.clear();
+                    }
                 }
                 let total: f64 = list.iter().map(|e| e.1).sum();
                 list.iter_mut().for_each(|e| e.1 /= total);
@@ -322,6 +318,13 @@ impl Walls {
     }
 }
 
+/// (x_w − x) · n: how far x lies from x_w against the wall normal n (outwards, towards the
+/// fluid).
+#[inline]
+fn offset_along<const D: usize>(xw: &[f64; D], x: &[f64; D], n: &[f64; D]) -> f64 {
+    (0..D).map(|a| (xw[a] - x[a]) * n[a]).sum()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -329,10 +332,10 @@ mod tests {
 
     const D_SPACING: f64 = 0.01;
 
-    /// A floor of four layers of wall particles (at y = −d/2 … −7d/2, as the scenes' floors) under one
-    /// fluid particle at height `y`, and the walls' extrapolation sources with the
-    /// separation rule at 1.5 spacings.
-    fn floor_under(y: f64) -> (Walls, WallFrame, usize) {
+    /// A floor of four layers of wall particles (at y = −d/2 … −7d/2, as the scenes' floors)
+    /// under one fluid particle at height `y`, and the walls' extrapolation sources with the
+    /// separation distance `separation` (spacings; 0: off).
+    fn floor_under(y: f64, separation: f64) -> (Walls, WallFrame, usize) {
         let d = D_SPACING;
         let mut wall = Vec::new();
         for layer in 0..4 {
@@ -343,7 +346,7 @@ mod tests {
         let particles = Particles::<2>::from_parts(&[([0.0, y], d * d)], &wall, &[]);
         let kernel = Kernel::new(KernelShape::WendlandC2, 1.3 * d, 2);
         let neighbours = Neighbours::build(&particles, kernel.support_radius());
-        let walls = Walls::new(&particles, &kernel, false, 1.5 * d);
+        let walls = Walls::new(&particles, &kernel, false, separation * d);
         let stencil = Stencil {
             particles: &particles,
             neighbours: &neighbours,
@@ -358,39 +361,25 @@ mod tests {
         let d = D_SPACING;
         // Resting on the floor (one spacing above the face layer): every wall particle
         // within the kernel support extrapolates from it, the deeper layers too.
-        let (walls, resting, count) = floor_under(0.5 * d);
+        let (walls, resting, count) = floor_under(0.5 * d, 1.5);
         let centre = 6; // the face-layer particle under the fluid particle
         assert!((walls.depth[centre]).abs() < 1e-12);
         assert!((walls.depth[centre + 13] - d).abs() < 1e-12);
         // (The third and fourth layers lie beyond the kernel support of liquid on the floor.)
-        let wet = (0..count)
-            .filter(|&w| !resting.sources(w).is_empty())
-            .count();
+        let wet = |frame: &WallFrame| (0..count).filter(|&w| !frame.sources(w).is_empty()).count();
         // Within the support 2.6 d: five particles of the face layer, three of the next.
-        assert_eq!(wet, 8);
+        assert_eq!(wet(&resting), 8);
         assert_eq!(resting.sources(centre + 13).len(), 1);
         // Lifted to 1.6 spacings above the face layer: a gap of air under it, so no wall
         // particle echoes its pressure.
-        let (_, lifted, _) = floor_under(1.1 * d);
-        assert!((0..count).all(|w| lifted.sources(w).is_empty()));
+        let (_, lifted, _) = floor_under(1.1 * d, 1.5);
+        assert_eq!(wet(&lifted), 0);
         // 1.4 spacings: still in contact.
-        let (_, near, _) = floor_under(0.9 * d);
+        let (_, near, _) = floor_under(0.9 * d, 1.5);
         assert!(!near.sources(centre).is_empty());
-        // The rule off: the lifted particle is echoed as before.
-        let d2 = D_SPACING;
-        let particles = Particles::<2>::from_parts(
-            &[([0.0, 1.1 * d2], d2 * d2)],
-            &[([0.0, -0.5 * d2], d2 * d2), ([d2, -0.5 * d2], d2 * d2)],
-            &[],
-        );
-        let kernel = Kernel::new(KernelShape::WendlandC2, 1.3 * d2, 2);
-        let neighbours = Neighbours::build(&particles, kernel.support_radius());
-        let off = Walls::new(&particles, &kernel, false, 0.0);
-        let stencil = Stencil {
-            particles: &particles,
-            neighbours: &neighbours,
-            kernel: &kernel,
-        };
-        assert_eq!(off.frame(stencil, [0.0, -9.81]).sources(0).len(), 1);
+        // The rule off: the lifted particle is echoed as before, and no depths are kept.
+        let (off, echoed, _) = floor_under(1.1 * d, 0.0);
+        assert!(off.depth.is_empty());
+        assert!(wet(&echoed) > 0 && !echoed.sources(centre).is_empty());
     }
 }
