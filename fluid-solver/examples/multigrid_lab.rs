@@ -45,6 +45,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             refactor_steps: 1000,
             single_precision: true,
             pivoting: protocol::scene::fluid::LuPivoting::Partial,
+            ordering: protocol::scene::fluid::LuOrdering::default(),
             body_rows: (start, n),
         };
         for (age, built) in [(0, last), (steps - 1, &matrices[0])] {

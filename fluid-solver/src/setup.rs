@@ -36,6 +36,7 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
         pressure_recycled_solutions: fluid.pressure_recycled_solutions as usize,
         pressure_lu_single_precision: fluid.pressure_lu_single_precision,
         pressure_lu_pivoting: fluid.pressure_lu_pivoting,
+        pressure_lu_ordering: fluid.pressure_lu_ordering,
         courant: scene.time.courant,
         density_relaxation: fluid.density_relaxation,
         pressure_peak_limit: fluid.pressure_peak_limit,

@@ -37,6 +37,7 @@ fn options(kind: PressureSolverKind, body_rows: (usize, usize)) -> SolverOptions
         refactor_steps: 1000,
         single_precision: false,
         pivoting: protocol::scene::fluid::LuPivoting::Partial,
+        ordering: protocol::scene::fluid::LuOrdering::Auto,
         body_rows,
     }
 }

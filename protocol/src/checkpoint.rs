@@ -15,8 +15,9 @@ use std::path::{Path, PathBuf};
 
 /// Layout version of the files; a checkpoint of another version is refused. Raised when a
 /// participant's state changes its layout (bincode is not self-describing): 2 since the
-/// fluid's walls keep their depths and separation distance.
-pub const FORMAT: u32 = 2;
+/// fluid's walls keep their depths and separation distance, 3 since its settings hold the
+/// LU's ordering.
+pub const FORMAT: u32 = 3;
 
 /// What every checkpoint file holds besides the state itself.
 #[derive(Debug, Serialize, serde::Deserialize)]

@@ -95,6 +95,32 @@ impl SparseMatrix {
                     .sum();
             });
     }
+
+    /// y_k = A x_k for every vector of `xs` (all of length n) in one pass over the matrix:
+    /// every entry is read once for all of them, and each y_k comes out bit for bit as
+    /// [`SparseMatrix::multiply`] gives it (the same sum in the same order).
+    pub fn multiply_many(&self, xs: &[&[f64]]) -> Vec<Vec<f64>> {
+        let (n, m) = (self.size(), xs.len());
+        if m == 0 {
+            return Vec::new();
+        }
+        // Row-major: the m products of row r side by side.
+        let mut rows = vec![0.0; n * m];
+        rows.par_chunks_mut(m)
+            .enumerate()
+            .with_min_len(1024)
+            .for_each(|(r, out)| {
+                let range = self.row_offsets[r]..self.row_offsets[r + 1];
+                let (columns, values) = (&self.columns[range.clone()], &self.values[range]);
+                for (out, x) in out.iter_mut().zip(xs) {
+                    *out = columns.iter().zip(values).map(|(&c, &v)| v * x[c]).sum();
+                }
+            });
+        (0..m)
+            .into_par_iter()
+            .map(|k| rows.iter().skip(k).step_by(m).copied().collect())
+            .collect()
+    }
 }
 
 impl SparseMatrix {
@@ -136,4 +162,45 @@ pub(super) fn merge_entries<C: Ord + Copy>(row: &mut Vec<(C, f64)>) {
         }
         same
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One pass for several vectors gives each product bit for bit as a single product
+    /// does (the recycled first guesses are imaged this way).
+    #[test]
+    fn many_products_in_one_pass_equal_single_products_bit_for_bit() {
+        let n = 3000;
+        let rows: Vec<Vec<(usize, f64)>> = (0..n)
+            .map(|r| {
+                (0..7)
+                    .map(|k| ((r * 31 + k * 977) % n, ((r + 3 * k) as f64).sin()))
+                    .collect()
+            })
+            .collect();
+        let a = SparseMatrix::from_rows(rows);
+        let xs: Vec<Vec<f64>> = (0..5)
+            .map(|k| {
+                (0..n)
+                    .map(|i| ((i * (k + 2)) as f64 * 0.37).cos())
+                    .collect()
+            })
+            .collect();
+        let refs: Vec<&[f64]> = xs.iter().map(|x| x.as_slice()).collect();
+        let many = a.multiply_many(&refs);
+        assert_eq!(many.len(), xs.len());
+        for (x, y) in xs.iter().zip(&many) {
+            let mut single = vec![0.0; n];
+            a.multiply(x, &mut single);
+            assert!(
+                single
+                    .iter()
+                    .zip(y)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+        }
+        assert!(a.multiply_many(&[]).is_empty());
+    }
 }

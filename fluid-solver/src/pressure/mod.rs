@@ -43,13 +43,13 @@ pub(crate) use krylov::{distance, norm};
 pub use matrix::SparseMatrix;
 pub use preconditioner::{CoarseCorrection, Lagged, LaggedKind, Preconditioner};
 pub use recycling::Recycler;
-pub use symmetric_lu::{SymmetricLu, symmetric_pattern};
+pub use symmetric_lu::{KeptOrdering, SymmetricLu, symmetric_pattern};
 
 use crate::error::FluidError;
 use faer::linalg::solvers::Solve;
 use krylov::{bicgstab, gmres, relax};
 use preconditioner::{IncompleteLu, sparse_lu};
-use protocol::scene::fluid::{LuPivoting, PressureSolverKind};
+use protocol::scene::fluid::{LuOrdering, LuPivoting, PressureSolverKind};
 use serde::{Deserialize, Serialize};
 
 /// Where a solve ended.
@@ -79,6 +79,8 @@ pub struct SolverOptions {
     pub single_precision: bool,
     /// `LaggedLu`: static pivoting on A + Aᵀ's structure, or faer's partial pivoting.
     pub pivoting: LuPivoting,
+    /// `LaggedLu` with static pivoting: the fill-reducing ordering.
+    pub ordering: LuOrdering,
     /// `Multigrid`: the rows `[start, end)` of the fictitious particles, whose SPH(2)
     /// stencils on the body's truncated neighbourhoods are no Laplacian's: they are solved
     /// exactly (their block's sparse LU) after every V-cycle.
@@ -162,6 +164,7 @@ impl PreparedSolver {
                 })
             }
             PressureSolverKind::LaggedLu | PressureSolverKind::Multigrid => {
+                let (mut kept, mut served) = (None, None);
                 let reusable = match previous {
                     Some(Self::Lagged { mut lu, .. })
                         if lu.size == n
@@ -170,6 +173,11 @@ impl PreparedSolver {
                     {
                         lu.worst = 0;
                         Some(lu)
+                    }
+                    Some(Self::Lagged { mut lu, .. }) => {
+                        kept = lu.take_ordering();
+                        served = Some(step.saturating_sub(lu.built));
+                        None
                     }
                     _ => None,
                 };
@@ -180,6 +188,8 @@ impl PreparedSolver {
                         step,
                         options.lagged_kind(),
                         options.body_rows.0..options.body_rows.1,
+                        ordering_after(options.ordering, served),
+                        kept,
                     )?),
                 };
                 Ok(Self::Lagged { lu, options })
@@ -304,11 +314,15 @@ impl PreparedSolver {
                     Ok(report) => report,
                     Err(_) if let Some(guess) = guess => {
                         // The stale LU no longer serves: factorise this step's matrix, retry.
+                        let served = Some(context.step.saturating_sub(lu.built));
+                        let kept = lu.take_ordering();
                         **lu = Lagged::build(
                             matrix,
                             context.step,
                             options.lagged_kind(),
                             options.body_rows.0..options.body_rows.1,
+                            ordering_after(options.ordering, served),
+                            kept,
                         )?;
                         x.copy_from_slice(&guess);
                         gmres(matrix, lu, rhs, rhs_norm, x, image, options, context)?
@@ -319,6 +333,23 @@ impl PreparedSolver {
                 Ok(report)
             }
         }
+    }
+}
+
+/// Steps an LU must have served before `LuOrdering::Auto` orders its successor by nested
+/// dissection: computing that ordering costs about three numeric factorisations at 13 600
+/// unknowns (the 80-across dam break, 45–60 ms against 14–20 ms) and saves about 5 % of
+/// the factors' entries there, against 15 % and a 0.68 solve time on the benchmark, whose
+/// LU serves dozens of steps.
+const NESTED_DISSECTION_AFTER_STEPS: u64 = 5;
+
+/// The ordering of a factorisation that follows an LU which served `served` steps (`None`:
+/// the run's first, or the first after a checkpoint).
+fn ordering_after(ordering: LuOrdering, served: Option<u64>) -> LuOrdering {
+    match (ordering, served) {
+        (LuOrdering::Auto, Some(steps)) if steps < NESTED_DISSECTION_AFTER_STEPS => LuOrdering::Amd,
+        (LuOrdering::Auto, _) => LuOrdering::NestedDissection,
+        (chosen, _) => chosen,
     }
 }
 
@@ -335,8 +366,28 @@ mod tests {
             refactor_steps: 200,
             single_precision: false,
             pivoting: LuPivoting::Static,
+            ordering: LuOrdering::default(),
             body_rows: (0, 0),
         }
+    }
+
+    /// `auto` orders by nested dissection first and after a long-lived LU, by minimum
+    /// degree after one rebuilt within a few steps; the explicit choices are kept.
+    #[test]
+    fn auto_ordering_follows_how_long_the_last_lu_served() {
+        use LuOrdering::{Amd, Auto, NestedDissection};
+        assert_eq!(ordering_after(Auto, None), NestedDissection);
+        assert_eq!(
+            ordering_after(Auto, Some(NESTED_DISSECTION_AFTER_STEPS)),
+            NestedDissection
+        );
+        assert_eq!(
+            ordering_after(Auto, Some(NESTED_DISSECTION_AFTER_STEPS - 1)),
+            Amd
+        );
+        assert_eq!(ordering_after(Auto, Some(1)), Amd);
+        assert_eq!(ordering_after(Amd, None), Amd);
+        assert_eq!(ordering_after(NestedDissection, Some(1)), NestedDissection);
     }
 
     /// An LU of a perturbed matrix still preconditions the exact one: GMRES reaches the

@@ -3,10 +3,11 @@
 
 use super::SparseMatrix;
 use super::multigrid::Multigrid;
-use super::symmetric_lu::{Stored, SymmetricLu};
+use super::symmetric_lu::{KeptOrdering, Stored, SymmetricLu};
 use crate::error::FluidError;
 use faer::linalg::solvers::Solve;
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
+use protocol::scene::fluid::LuOrdering;
 use rayon::prelude::*;
 
 /// ILU(0): L (unit lower) and U share the sparsity of A.
@@ -214,12 +215,16 @@ pub enum LaggedKind {
 }
 
 impl Lagged {
-    /// `body_rows`: the fictitious particles' rows (solved exactly by the multigrid).
+    /// `body_rows`: the fictitious particles' rows (solved exactly by the multigrid);
+    /// `ordering` and `kept`: the static-pivoting LU's fill-reducing ordering and an earlier
+    /// factorisation's nested dissection ([`Lagged::take_ordering`]).
     pub(super) fn build(
         matrix: &SparseMatrix,
         step: u64,
         kind: LaggedKind,
         body_rows: std::ops::Range<usize>,
+        ordering: LuOrdering,
+        kept: Option<KeptOrdering>,
     ) -> Result<Self, FluidError> {
         let n = matrix.size();
         let fail = |reason: String| FluidError::Factorisation {
@@ -249,10 +254,10 @@ impl Lagged {
                 Inverse::Double(sparse_lu(matrix, step)?)
             }
             LaggedKind::StaticSingleLu => {
-                Inverse::StaticSingle(static_lu(matrix, step).map_err(fail)?)
+                Inverse::StaticSingle(static_lu(matrix, step, ordering, kept).map_err(fail)?)
             }
             LaggedKind::StaticDoubleLu => {
-                Inverse::StaticDouble(static_lu(matrix, step).map_err(fail)?)
+                Inverse::StaticDouble(static_lu(matrix, step, ordering, kept).map_err(fail)?)
             }
         };
         Ok(Self {
@@ -262,6 +267,15 @@ impl Lagged {
             worst: 0,
             baseline: None,
         })
+    }
+
+    /// The nested-dissection ordering of a static-pivoting LU, for the next build.
+    pub(super) fn take_ordering(&mut self) -> Option<KeptOrdering> {
+        match &mut self.inverse {
+            Inverse::StaticSingle(lu) => lu.take_ordering(),
+            Inverse::StaticDouble(lu) => lu.take_ordering(),
+            _ => None,
+        }
     }
 
     /// Records a solve's GMRES iterations for the rebuild rule.
@@ -300,8 +314,13 @@ impl Lagged {
 }
 
 /// [`SymmetricLu`] of A; reports how many pivots it replaced.
-fn static_lu<T: Stored>(matrix: &SparseMatrix, step: u64) -> Result<SymmetricLu<T>, String> {
-    let lu = SymmetricLu::new(matrix)?;
+fn static_lu<T: Stored>(
+    matrix: &SparseMatrix,
+    step: u64,
+    ordering: LuOrdering,
+    kept: Option<KeptOrdering>,
+) -> Result<SymmetricLu<T>, String> {
+    let lu = SymmetricLu::ordered(matrix, ordering, kept)?;
     if lu.perturbed > 0 {
         tracing::debug!(
             step,

@@ -21,10 +21,13 @@ impl Recycler {
     pub fn new(matrix: &SparseMatrix, solutions: &[Vec<f64>]) -> Self {
         let mut recycler = Self::default();
         let n = matrix.size();
-        for y in solutions.iter().filter(|y| y.len() == n) {
-            let mut q = vec![0.0; n];
-            matrix.multiply(y, &mut q);
-            recycler.add(q, y.clone());
+        let solutions: Vec<&[f64]> = solutions
+            .iter()
+            .filter(|y| y.len() == n)
+            .map(|y| y.as_slice())
+            .collect();
+        for (q, y) in matrix.multiply_many(&solutions).into_iter().zip(solutions) {
+            recycler.add(q, y.to_vec());
         }
         recycler
     }

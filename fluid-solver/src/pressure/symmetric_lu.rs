@@ -1,9 +1,10 @@
 //! Supernodal sparse LU on the structure of A + Aᵀ, without row interchanges.
 //!
 //! The PPE's pattern is nearly symmetric (SPH neighbours are mutual), and its rows are
-//! diagonally dominant Laplacian rows or algebraic rows with a dominant diagonal. Ordered by
-//! AMD on A + Aᵀ, L has the pattern of that matrix's Cholesky factor and U its transpose,
-//! so the factors need not be bounded by the Cholesky structure of AᵀA, as an LU with
+//! diagonally dominant Laplacian rows or algebraic rows with a dominant diagonal. Ordered on
+//! A + Aᵀ (nested dissection by METIS, or AMD), L has the pattern of that matrix's Cholesky
+//! factor and U its transpose, so the factors need not be bounded by the Cholesky
+//! structure of AᵀA, as an LU with
 //! partial pivoting must be (faer's). At the benchmark's 22 300 unknowns that is about 0.6
 //! of the partial-pivoting LU's memory, and a triangular solve is memory-bound.
 //!
@@ -30,6 +31,7 @@ use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, SymbolicCholeskyRaw, SymmetricOrdering, factorize_symbolic_cholesky,
 };
 use faer::{Accum, MatMut, MatRef, Par, Side};
+use protocol::scene::fluid::LuOrdering;
 use rayon::prelude::*;
 use std::ops::Range;
 use std::sync::Mutex;
@@ -99,15 +101,90 @@ pub struct SymmetricLu<T: Stored> {
     pub perturbed: usize,
     /// The supernodes shared between two threads.
     schedule: Schedule,
+    /// The nested-dissection ordering the factors were built on, for the next
+    /// factorisation over the same unknowns ([`SymmetricLu::take_ordering`]).
+    ordering: Option<KeptOrdering>,
 }
 
+/// A nested-dissection ordering kept from one factorisation to the next: particles move a
+/// fraction of a spacing per step, so the ordering of an earlier step's graph still
+/// dissects the graph of a later one. Computing it (METIS) costs about what the numeric
+/// factorisation does; it is recomputed once the factors it gives have grown by
+/// [`REORDER_GROWTH`] over their size when it was fresh.
+#[derive(Debug, Clone)]
+pub struct KeptOrdering {
+    /// `forward[i]`: the unknown at position i; `inverse` the position of every unknown.
+    forward: Vec<usize>,
+    inverse: Vec<usize>,
+    /// Stored entries of the factors the ordering gave when it was computed.
+    fresh: usize,
+}
+
+/// Growth of the factors on a kept ordering beyond which it is recomputed.
+const REORDER_GROWTH: f64 = 1.1;
+
 impl<T: Stored> SymmetricLu<T> {
-    /// Factorises `matrix` (CSR, square; a diagonal entry may be missing).
+    /// Factorises `matrix` (CSR, square; a diagonal entry may be missing), ordered by AMD.
     pub fn new(matrix: &SparseMatrix) -> Result<Self, String> {
+        Self::ordered(matrix, LuOrdering::Amd, None)
+    }
+
+    /// Factorises `matrix` on the fill-reducing `ordering` (`Auto` is taken as nested
+    /// dissection: the caller decides). With nested dissection, `kept`
+    /// (the ordering of an earlier factorisation, [`SymmetricLu::take_ordering`]) is reused
+    /// if it orders as many unknowns and its factors have not grown by [`REORDER_GROWTH`].
+    pub fn ordered(
+        matrix: &SparseMatrix,
+        ordering: LuOrdering,
+        kept: Option<KeptOrdering>,
+    ) -> Result<Self, String> {
+        let n = matrix.size();
         let transpose = matrix.transpose();
-        let mut lu = Self::analyse(matrix, &transpose)?;
+        let mut lu = match ordering {
+            LuOrdering::Amd => Self::analyse(matrix, &transpose, None)?,
+            LuOrdering::NestedDissection | LuOrdering::Auto => {
+                let reused = match kept.filter(|k| k.forward.len() == n) {
+                    Some(kept) => {
+                        let lu = Self::analyse(matrix, &transpose, Some(&kept))?;
+                        let grown = lu.structure() as f64 > REORDER_GROWTH * kept.fresh as f64;
+                        (!grown).then_some(Self {
+                            ordering: Some(kept),
+                            ..lu
+                        })
+                    }
+                    None => None,
+                };
+                match reused {
+                    Some(lu) => lu,
+                    None => {
+                        let (forward, inverse) = nested_dissection(matrix, &transpose)?;
+                        let mut kept = KeptOrdering {
+                            forward,
+                            inverse,
+                            fresh: 0,
+                        };
+                        let lu = Self::analyse(matrix, &transpose, Some(&kept))?;
+                        kept.fresh = lu.structure();
+                        Self {
+                            ordering: Some(kept),
+                            ..lu
+                        }
+                    }
+                }
+            }
+        };
         lu.factorise(matrix, &transpose)?;
         Ok(lu)
+    }
+
+    /// The nested-dissection ordering these factors were built on (none with AMD).
+    pub fn take_ordering(&mut self) -> Option<KeptOrdering> {
+        self.ordering.take()
+    }
+
+    /// Entries the factors will store (known after the analysis).
+    fn structure(&self) -> usize {
+        self.lower_start[self.supernodes()] + self.upper_start[self.supernodes()]
     }
 
     /// Shares of the stored entries in the larger of the two threads' parts and in the
@@ -125,8 +202,12 @@ impl<T: Stored> SymmetricLu<T> {
         self.lower.len() + self.upper.len()
     }
 
-    /// AMD on A + Aᵀ and faer's supernodal Cholesky structure of the result.
-    fn analyse(matrix: &SparseMatrix, transpose: &SparseMatrix) -> Result<Self, String> {
+    /// faer's supernodal Cholesky structure of A + Aᵀ under `ordering` (AMD if none).
+    fn analyse(
+        matrix: &SparseMatrix,
+        transpose: &SparseMatrix,
+        ordering: Option<&KeptOrdering>,
+    ) -> Result<Self, String> {
         let n = matrix.size();
         if u32::try_from(n).is_err() {
             return Err(format!("{n} unknowns do not fit u32 indices"));
@@ -136,13 +217,16 @@ impl<T: Stored> SymmetricLu<T> {
             supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
             ..Default::default()
         };
-        let symbolic = factorize_symbolic_cholesky(
-            pattern.as_ref(),
-            Side::Upper,
-            SymmetricOrdering::Amd,
-            params,
-        )
-        .map_err(|e| format!("symbolic analysis: {e:?}"))?;
+        let ordering = match ordering {
+            Some(kept) => SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(
+                &kept.forward,
+                &kept.inverse,
+                n,
+            )),
+            None => SymmetricOrdering::Amd,
+        };
+        let symbolic = factorize_symbolic_cholesky(pattern.as_ref(), Side::Upper, ordering, params)
+            .map_err(|e| format!("symbolic analysis: {e:?}"))?;
         let order: Vec<u32> = match symbolic.perm() {
             Some(perm) => perm.arrays().0.iter().map(|&i| i as u32).collect(),
             None => (0..n as u32).collect(),
@@ -227,6 +311,7 @@ impl<T: Stored> SymmetricLu<T> {
             upper_start,
             widest,
             perturbed: 0,
+            ordering: None,
         })
     }
 
@@ -879,6 +964,56 @@ fn factor_columns(mut block: MatMut<'_, f64>, tiny: f64) -> usize {
     perturbed
 }
 
+/// A nested-dissection ordering of the graph of A + Aᵀ (METIS_NodeND, Karypis & Kumar
+/// 1998, with METIS's default options and fixed seed: the same graph gives the same
+/// ordering): the position-to-unknown and unknown-to-position arrays.
+fn nested_dissection(
+    matrix: &SparseMatrix,
+    transpose: &SparseMatrix,
+) -> Result<(Vec<usize>, Vec<usize>), String> {
+    let n = matrix.size();
+    let mut xadj: Vec<metis_sys::idx_t> = Vec::with_capacity(n + 1);
+    let mut adjncy: Vec<metis_sys::idx_t> = Vec::with_capacity(2 * matrix.columns.len());
+    xadj.push(0);
+    let mut row = Vec::new();
+    for r in 0..n {
+        row.clear();
+        for a in [matrix, transpose] {
+            let entries = &a.columns[a.row_offsets[r]..a.row_offsets[r + 1]];
+            row.extend(entries.iter().copied().filter(|&c| c != r));
+        }
+        row.sort_unstable();
+        row.dedup();
+        adjncy.extend(row.iter().map(|&c| c as metis_sys::idx_t));
+        xadj.push(adjncy.len() as metis_sys::idx_t);
+    }
+    let mut vertices = n as metis_sys::idx_t;
+    let (mut forward, mut inverse) = (
+        vec![0 as metis_sys::idx_t; n],
+        vec![0 as metis_sys::idx_t; n],
+    );
+    // SAFETY: xadj has n + 1 entries and adjncy xadj[n]; perm and iperm have n; null
+    // weights and options ask for METIS's defaults.
+    let status = unsafe {
+        metis_sys::METIS_NodeND(
+            &mut vertices,
+            xadj.as_mut_ptr(),
+            adjncy.as_mut_ptr(),
+            std::ptr::null_mut(),
+            std::ptr::null_mut(),
+            forward.as_mut_ptr(),
+            inverse.as_mut_ptr(),
+        )
+    };
+    if status != metis_sys::rstatus_et_METIS_OK {
+        return Err(format!("METIS_NodeND failed with status {status}"));
+    }
+    Ok((
+        forward.iter().map(|&v| v as usize).collect(),
+        inverse.iter().map(|&v| v as usize).collect(),
+    ))
+}
+
 /// The upper triangle (diagonal included) of the pattern of A + Aᵀ, CSC, from A and Aᵀ:
 /// column c holds the rows r ≤ c with a_rc or a_cr stored.
 pub fn symmetric_pattern(
@@ -1035,6 +1170,55 @@ mod tests {
         assert_eq!(
             SymmetricLu::<f64>::new(&b).expect("factorised").perturbed,
             0
+        );
+    }
+
+    /// Nested dissection on a 2D grid: fewer entries than minimum degree, the same solve to
+    /// f64 round-off, and the ordering kept for the next factorisation of a matrix with the
+    /// same pattern (the same structure, not recomputed), dropped for another size.
+    #[test]
+    fn nested_dissection_stores_less_than_minimum_degree_and_is_kept() {
+        let a = convection_diffusion(80);
+        let n = a.size();
+        let exact: Vec<f64> = (0..n).map(|i| (0.3 * i as f64).sin() + 2.0).collect();
+        let mut b = vec![0.0; n];
+        a.multiply(&exact, &mut b);
+        let amd = SymmetricLu::<f64>::ordered(&a, LuOrdering::Amd, None).expect("factorised");
+        assert!(amd.ordering.is_none());
+        let mut nested = SymmetricLu::<f64>::ordered(&a, LuOrdering::NestedDissection, None)
+            .expect("factorised");
+        assert!(
+            nested.stored() < amd.stored(),
+            "nested dissection {} entries, minimum degree {}",
+            nested.stored(),
+            amd.stored()
+        );
+        for lu in [&amd, &nested] {
+            let mut x = b.clone();
+            lu.apply(&mut x);
+            let error = exact
+                .iter()
+                .zip(&x)
+                .map(|(e, x)| (e - x).abs())
+                .fold(0.0, f64::max);
+            assert!(error < 1e-10, "largest error {error:e}");
+        }
+        let kept = nested.take_ordering().expect("an ordering to keep");
+        let fresh = kept.fresh;
+        assert_eq!(fresh, nested.stored());
+        let again =
+            SymmetricLu::<f64>::ordered(&a, LuOrdering::NestedDissection, Some(kept.clone()))
+                .expect("factorised");
+        let reused = again.ordering.as_ref().expect("kept");
+        assert_eq!((reused.fresh, &reused.forward), (fresh, &kept.forward));
+        assert_eq!(again.order, nested.order);
+        // Another size: the kept ordering cannot serve and a new one is computed.
+        let c = convection_diffusion(40);
+        let other = SymmetricLu::<f64>::ordered(&c, LuOrdering::NestedDissection, Some(kept))
+            .expect("factorised");
+        assert_eq!(
+            other.ordering.as_ref().map(|k| k.forward.len()),
+            Some(c.size())
         );
     }
 }

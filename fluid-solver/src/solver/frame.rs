@@ -286,6 +286,7 @@ impl<const D: usize> FluidSolver<D> {
             refactor_steps: s.pressure_refactor_steps,
             single_precision: s.pressure_lu_single_precision,
             pivoting: s.pressure_lu_pivoting,
+            ordering: s.pressure_lu_ordering,
             body_rows: (self.particles.fictitious_start(), matrix.size()),
         };
         let solver = PreparedSolver::prepare(matrix, options, step, aggregates, previous);

@@ -69,6 +69,9 @@ pub struct Settings {
     /// `lagged-lu`: static (symmetric structure) or partial pivoting.
     #[serde(default)]
     pub pressure_lu_pivoting: protocol::scene::fluid::LuPivoting,
+    /// `lagged-lu` with static pivoting: the fill-reducing ordering.
+    #[serde(default)]
+    pub pressure_lu_ordering: protocol::scene::fluid::LuOrdering,
     /// Courant number of the advective time-step limit.
     #[serde(default = "default_courant")]
     pub courant: f64,

@@ -85,6 +85,25 @@ pub enum LuPivoting {
     Partial,
 }
 
+/// The fill-reducing ordering of the static-pivoting LU (`fluid.pressure_lu_pivoting =
+/// "static"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum LuOrdering {
+    /// Nested dissection for the first factorisation and for one that follows an LU which
+    /// served at least five steps (computing the ordering costs about one to three numeric
+    /// factorisations; it is kept for the next ones), minimum degree after an LU that
+    /// served fewer (flows whose free surface changes the matrix every step). Default.
+    #[default]
+    Auto,
+    /// Nested dissection of the graph of A + Aᵀ (METIS) at every factorisation, kept from
+    /// one to the next while the factors it gives stay within 10 % of their size when it
+    /// was computed.
+    NestedDissection,
+    /// Approximate minimum degree on A + Aᵀ (faer), computed at every factorisation.
+    Amd,
+}
+
 /// How the pressure Poisson equation is solved.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
@@ -279,6 +298,12 @@ pub struct Fluid {
     /// unknowns, and precondition as well (docs/pressure-solvers.md).
     #[serde(default)]
     pub pressure_lu_pivoting: LuPivoting,
+    /// `lagged-lu` with `"static"` pivoting only: the LU's fill-reducing ordering, `"auto"`
+    /// (default), `"nested-dissection"` or `"amd"`. Nested dissection gives the
+    /// benchmark's factors 15 % fewer entries than minimum degree and a solve 0.68 of its
+    /// time (docs/pressure-solvers.md).
+    #[serde(default)]
+    pub pressure_lu_ordering: LuOrdering,
     /// A fluid particle is on the free surface when its uncorrected ∇·r falls below this
     /// fraction of the dimension (Lind et al. 2012 use 0.75). Default 0.75.
     #[serde(default = "default_free_surface_threshold")]
@@ -431,6 +456,7 @@ impl Default for Fluid {
             pressure_recycled_solutions: default_pressure_recycled_solutions(),
             pressure_lu_single_precision: true,
             pressure_lu_pivoting: LuPivoting::default(),
+            pressure_lu_ordering: LuOrdering::default(),
             free_surface_threshold: default_free_surface_threshold(),
             free_surface_cone_angle: default_free_surface_cone_angle(),
             wall_contact: WallContact::default(),
