@@ -339,8 +339,8 @@ impl PreparedSolver {
 /// Steps an LU must have served before `LuOrdering::Auto` orders its successor by nested
 /// dissection: computing that ordering costs about three numeric factorisations at 13 600
 /// unknowns (the 80-across dam break, 45–60 ms against 14–20 ms) and saves about 5 % of
-/// the factors' entries there, against 15 % and a 0.68 solve time on the benchmark, whose
-/// LU serves dozens of steps.
+/// the factors' entries there, against 15 % on the benchmark, whose LU serves hundreds of
+/// steps (docs/pressure-solvers.md).
 const NESTED_DISSECTION_AFTER_STEPS: u64 = 5;
 
 /// The ordering of a factorisation that follows an LU which served `served` steps (`None`:

@@ -4,8 +4,7 @@
 //! diagonally dominant Laplacian rows or algebraic rows with a dominant diagonal. Ordered on
 //! A + Aᵀ (nested dissection by METIS, or AMD), L has the pattern of that matrix's Cholesky
 //! factor and U its transpose, so the factors need not be bounded by the Cholesky
-//! structure of AᵀA, as an LU with
-//! partial pivoting must be (faer's). At the benchmark's 22 300 unknowns that is about 0.6
+//! structure of AᵀA, as an LU with partial pivoting must be (faer's). At the benchmark's 22 300 unknowns that is about 0.6
 //! of the partial-pivoting LU's memory, and a triangular solve is memory-bound.
 //!
 //! Without pivoting a pivot may come out tiny. Such a pivot is replaced by ±√ε · max|a_ij|
@@ -143,38 +142,42 @@ impl<T: Stored> SymmetricLu<T> {
         let mut lu = match ordering {
             LuOrdering::Amd => Self::analyse(matrix, &transpose, None)?,
             LuOrdering::NestedDissection | LuOrdering::Auto => {
-                let reused = match kept.filter(|k| k.forward.len() == n) {
-                    Some(kept) => {
-                        let lu = Self::analyse(matrix, &transpose, Some(&kept))?;
-                        let grown = lu.structure() as f64 > REORDER_GROWTH * kept.fresh as f64;
-                        (!grown).then_some(Self {
-                            ordering: Some(kept),
-                            ..lu
-                        })
-                    }
-                    None => None,
-                };
-                match reused {
-                    Some(lu) => lu,
-                    None => {
-                        let (forward, inverse) = nested_dissection(matrix, &transpose)?;
-                        let mut kept = KeptOrdering {
-                            forward,
-                            inverse,
-                            fresh: 0,
-                        };
-                        let lu = Self::analyse(matrix, &transpose, Some(&kept))?;
-                        kept.fresh = lu.structure();
-                        Self {
-                            ordering: Some(kept),
-                            ..lu
-                        }
-                    }
-                }
+                Self::analyse_dissected(matrix, &transpose, kept.filter(|k| k.forward.len() == n))?
             }
         };
         lu.factorise(matrix, &transpose)?;
         Ok(lu)
+    }
+
+    /// [`SymmetricLu::analyse`] on `kept` while its factors have not grown by
+    /// [`REORDER_GROWTH`], else on a fresh nested dissection; the ordering is kept in the
+    /// result.
+    fn analyse_dissected(
+        matrix: &SparseMatrix,
+        transpose: &SparseMatrix,
+        kept: Option<KeptOrdering>,
+    ) -> Result<Self, String> {
+        if let Some(kept) = kept {
+            let lu = Self::analyse(matrix, transpose, Some(&kept))?;
+            if lu.structure() as f64 <= REORDER_GROWTH * kept.fresh as f64 {
+                return Ok(Self {
+                    ordering: Some(kept),
+                    ..lu
+                });
+            }
+        }
+        let (forward, inverse) = nested_dissection(matrix, transpose)?;
+        let mut fresh = KeptOrdering {
+            forward,
+            inverse,
+            fresh: 0,
+        };
+        let lu = Self::analyse(matrix, transpose, Some(&fresh))?;
+        fresh.fresh = lu.structure();
+        Ok(Self {
+            ordering: Some(fresh),
+            ..lu
+        })
     }
 
     /// The nested-dissection ordering these factors were built on (none with AMD).
@@ -977,13 +980,7 @@ fn nested_dissection(
     xadj.push(0);
     let mut row = Vec::new();
     for r in 0..n {
-        row.clear();
-        for a in [matrix, transpose] {
-            let entries = &a.columns[a.row_offsets[r]..a.row_offsets[r + 1]];
-            row.extend(entries.iter().copied().filter(|&c| c != r));
-        }
-        row.sort_unstable();
-        row.dedup();
+        symmetric_row(matrix, transpose, r, |c| c != r, &mut row);
         adjncy.extend(row.iter().map(|&c| c as metis_sys::idx_t));
         xadj.push(adjncy.len() as metis_sys::idx_t);
     }
@@ -1024,18 +1021,31 @@ pub fn symmetric_pattern(
     let (mut col_ptr, mut row_idx) = (vec![0usize], Vec::new());
     let mut column = Vec::new();
     for c in 0..n {
-        column.clear();
-        column.push(c);
-        for a in [matrix, transpose] {
-            let entries = &a.columns[a.row_offsets[c]..a.row_offsets[c + 1]];
-            column.extend(entries.iter().copied().filter(|&r| r < c));
-        }
-        column.sort_unstable();
-        column.dedup();
+        // The rows above the diagonal, then the diagonal: sorted.
+        symmetric_row(matrix, transpose, c, |r| r < c, &mut column);
         row_idx.extend_from_slice(&column);
+        row_idx.push(c);
         col_ptr.push(row_idx.len());
     }
     SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx)
+}
+
+/// Row `r` of the pattern of A + Aᵀ (from A and Aᵀ in CSR), the columns that `keep`
+/// accepts, sorted and each once, into `out`.
+fn symmetric_row(
+    matrix: &SparseMatrix,
+    transpose: &SparseMatrix,
+    r: usize,
+    keep: impl Fn(usize) -> bool,
+    out: &mut Vec<usize>,
+) {
+    out.clear();
+    for a in [matrix, transpose] {
+        let entries = &a.columns[a.row_offsets[r]..a.row_offsets[r + 1]];
+        out.extend(entries.iter().copied().filter(|&c| keep(c)));
+    }
+    out.sort_unstable();
+    out.dedup();
 }
 
 /// Σ aᵢ bᵢ in eight independent sums, so that the compiler may vectorise it (one running
@@ -1091,23 +1101,35 @@ mod tests {
         SparseMatrix::from_rows(rows)
     }
 
+    /// A smooth exact solution and its right-hand side b = A x.
+    fn manufactured(a: &SparseMatrix) -> (Vec<f64>, Vec<f64>) {
+        let exact: Vec<f64> = (0..a.size())
+            .map(|i| (0.3 * i as f64).sin() + 2.0)
+            .collect();
+        let mut b = vec![0.0; a.size()];
+        a.multiply(&exact, &mut b);
+        (exact, b)
+    }
+
+    /// max |exact − x|.
+    fn largest_error(exact: &[f64], x: &[f64]) -> f64 {
+        exact
+            .iter()
+            .zip(x)
+            .map(|(e, x)| (e - x).abs())
+            .fold(0.0, f64::max)
+    }
+
     #[test]
     fn solves_a_non_symmetric_system_to_single_precision() {
         let a = convection_diffusion(37);
-        let n = a.size();
         let lu = SymmetricLu::<f32>::new(&a).expect("factorised");
         assert_eq!(lu.perturbed, 0);
         assert!(lu.supernodes() > 1);
-        let exact: Vec<f64> = (0..n).map(|i| (0.3 * i as f64).sin() + 2.0).collect();
-        let mut b = vec![0.0; n];
-        a.multiply(&exact, &mut b);
+        let (exact, b) = manufactured(&a);
         let mut x = b.clone();
         lu.apply(&mut x);
-        let error = exact
-            .iter()
-            .zip(&x)
-            .map(|(e, x)| (e - x).abs())
-            .fold(0.0, f64::max);
+        let error = largest_error(&exact, &x);
         // f32 factors of a matrix with condition ~1e3: a few 1e-5.
         assert!(error < 1e-4, "largest error {error:e}");
         // And it is not the identity: without the solve the error is O(1).
@@ -1119,10 +1141,7 @@ mod tests {
     #[test]
     fn shares_the_tree_between_two_threads_to_the_same_bits() {
         let a = convection_diffusion(60);
-        let n = a.size();
-        let exact: Vec<f64> = (0..n).map(|i| (0.3 * i as f64).sin() + 2.0).collect();
-        let mut b = vec![0.0; n];
-        a.multiply(&exact, &mut b);
+        let (exact, b) = manufactured(&a);
         let solve = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
@@ -1138,11 +1157,7 @@ mod tests {
         let ((largest, serial), lower, x) = solve(2);
         // Two parts of at most 60 % of the entries each, a rest of at most a third.
         assert!(largest < 0.6 && serial < 0.34, "split {largest} / {serial}");
-        let error = exact
-            .iter()
-            .zip(&x)
-            .map(|(e, x)| (e - x).abs())
-            .fold(0.0, f64::max);
+        let error = largest_error(&exact, &x);
         assert!(error < 1e-10, "largest error {error:e}");
         let (_, lower_one, x_one) = solve(1);
         assert!(
@@ -1179,10 +1194,7 @@ mod tests {
     #[test]
     fn nested_dissection_stores_less_than_minimum_degree_and_is_kept() {
         let a = convection_diffusion(80);
-        let n = a.size();
-        let exact: Vec<f64> = (0..n).map(|i| (0.3 * i as f64).sin() + 2.0).collect();
-        let mut b = vec![0.0; n];
-        a.multiply(&exact, &mut b);
+        let (exact, b) = manufactured(&a);
         let amd = SymmetricLu::<f64>::ordered(&a, LuOrdering::Amd, None).expect("factorised");
         assert!(amd.ordering.is_none());
         let mut nested = SymmetricLu::<f64>::ordered(&a, LuOrdering::NestedDissection, None)
@@ -1196,11 +1208,7 @@ mod tests {
         for lu in [&amd, &nested] {
             let mut x = b.clone();
             lu.apply(&mut x);
-            let error = exact
-                .iter()
-                .zip(&x)
-                .map(|(e, x)| (e - x).abs())
-                .fold(0.0, f64::max);
+            let error = largest_error(&exact, &x);
             assert!(error < 1e-10, "largest error {error:e}");
         }
         let kept = nested.take_ordering().expect("an ordering to keep");
