@@ -68,26 +68,58 @@ impl<const D: usize> FluidSolver<D> {
     /// neighbourhood and raises its pressure again at the next step
     /// (docs/free-surface-stability.md §2, "The tip's pressure peak"). Where p_i lies within
     /// its neighbours' range — any smooth field, the hydrostatic band — nothing changes.
+    ///
+    /// A peak may be two particles: two neighbouring first-order rows whose pressures stand
+    /// above everything else around them would each be capped at the other's pressure, and
+    /// the cap would not act. A neighbour that is itself such a row therefore counts with
+    /// its own cap taken without `i` ([`FluidSolver::peak_neighbour`]). Found on the jet
+    /// running up the elastic obstacle's face (docs/free-surface-stability.md §2, "Peaks of
+    /// two particles").
     pub(super) fn reference_pressure(&self, frame: &StepFrame<D>, i: usize) -> f64 {
-        let pressure = &frame.pressure;
-        let nf = self.particles.fluid_count;
-        let limited = self.settings.pressure_peak_limit
-            && i < nf
-            && !frame.free_surface[i]
-            && frame.operators.order[i] == Order::First;
-        if !limited {
-            return pressure[i];
+        if !self.peak_limited(frame, i) {
+            return frame.pressure[i];
         }
+        let top = self.largest_around(frame, i, None, |j| self.peak_neighbour(frame, j, i));
+        frame.pressure[i].min(top.unwrap_or(frame.pressure[i]))
+    }
+
+    /// Whether fluid particle `i`'s gradient reference is capped (`reference_pressure`).
+    fn peak_limited(&self, frame: &StepFrame<D>, i: usize) -> bool {
+        self.settings.pressure_peak_limit
+            && i < self.particles.fluid_count
+            && !frame.free_surface[i]
+            && frame.operators.order[i] == Order::First
+    }
+
+    /// The pressure neighbour `j` of the capped row `i` counts with: p_j, or on a capped
+    /// row min(p_j, the largest pressure of j's fluid and wall neighbours other than i).
+    fn peak_neighbour(&self, frame: &StepFrame<D>, j: usize, i: usize) -> f64 {
+        let pressure = &frame.pressure;
+        if !self.peak_limited(frame, j) {
+            return pressure[j];
+        }
+        let around = self.largest_around(frame, j, Some(i), |k| pressure[k]);
+        pressure[j].min(around.unwrap_or(pressure[j]))
+    }
+
+    /// The largest `value` over particle `i`'s fluid and wall neighbours other than
+    /// `skip`; `None` if it has none.
+    fn largest_around(
+        &self,
+        frame: &StepFrame<D>,
+        i: usize,
+        skip: Option<usize>,
+        value: impl Fn(usize) -> f64,
+    ) -> Option<f64> {
         let start = self.particles.fictitious_start();
-        let top = frame
+        frame
             .neighbours
             .of(i)
             .iter()
             .map(|&j| j as usize)
-            .filter(|&j| j < start)
-            .map(|j| pressure[j])
-            .fold(f64::NEG_INFINITY, f64::max);
-        pressure[i].min(top)
+            .filter(|&j| j < start && Some(j) != skip)
+            .map(value)
+            .reduce(f64::max)
     }
 
     /// Eq. 20 on the fluid particles next to the body, where the forces need it.
@@ -188,5 +220,87 @@ impl<const D: usize> FluidSolver<D> {
             }
         });
         check_finite(forces, info.step, info.iteration, "fictitious force", D)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::setup;
+    use protocol::scene::Scene;
+    use std::path::Path;
+
+    /// The dam-break column at 10 particles across, its first step's frame built.
+    fn column() -> (super::FluidSolver<2>, super::StepFrame<2>) {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/dam-break.toml");
+        let overrides = vec![format!("scene.spacing={}", 0.05715 / 10.0)];
+        let scene = Scene::load(&path, &overrides).expect("scene");
+        let mut solver = setup::solver::<2>(&scene, None).expect("solver");
+        let frame = solver.begin_step(1, 2.0e-4).expect("frame");
+        (solver, frame)
+    }
+
+    #[test]
+    fn a_peak_of_two_particles_is_capped_at_what_surrounds_them() {
+        let (solver, mut frame) = column();
+        let start = solver.particles.fictitious_start();
+        let nf = solver.particles.fluid_count;
+        let (i, j) = (0..nf)
+            .filter(|&i| solver.peak_limited(&frame, i))
+            .find_map(|i| {
+                let neighbours = frame.neighbours.of(i);
+                let j = neighbours
+                    .iter()
+                    .map(|&j| j as usize)
+                    .find(|&j| solver.peak_limited(&frame, j))?;
+                Some((i, j))
+            })
+            .expect("two neighbouring first-order rows in the free-surface band");
+        frame.pressure = vec![1.0; start];
+        frame.pressure[i] = 3.0;
+        frame.pressure[j] = 2.0;
+        // The pair stands above everything around it: both are capped at 1, not at each
+        // other's pressure (the cap as it was gave i the reference 2).
+        assert_eq!(solver.reference_pressure(&frame, i), 1.0);
+        assert_eq!(solver.reference_pressure(&frame, j), 1.0);
+        // A single peak, as before.
+        frame.pressure[j] = 1.0;
+        assert_eq!(solver.reference_pressure(&frame, i), 1.0);
+        // A neighbour j at 4 above surroundings at 1 makes {i, j} a peak again: capped.
+        frame.pressure[j] = 4.0;
+        assert_eq!(solver.reference_pressure(&frame, i), 1.0);
+        // Where a neighbour that is no peak stands higher, the particle keeps its pressure.
+        let k = frame
+            .neighbours
+            .of(i)
+            .iter()
+            .map(|&k| k as usize)
+            .find(|&k| k < start && !solver.peak_limited(&frame, k))
+            .expect("a neighbour with a full row or a wall");
+        frame.pressure[j] = 2.0;
+        frame.pressure[k] = 4.0;
+        assert_eq!(solver.reference_pressure(&frame, i), 3.0);
+    }
+
+    #[test]
+    fn a_hydrostatic_field_is_never_capped() {
+        let (solver, mut frame) = column();
+        let start = solver.particles.fictitious_start();
+        let nf = solver.particles.fluid_count;
+        let d = solver.settings.spacing;
+        let depth = |k: usize| 1000.0 * 9.81 * (0.05715 - solver.particles.x(k)[1]);
+        frame.pressure = (0..start).map(depth).collect();
+        let mut checked = 0;
+        for i in (0..nf).filter(|&i| solver.peak_limited(&frame, i)) {
+            let y = solver.particles.x(i)[1];
+            let below = frame.neighbours.of(i).iter().any(|&j| {
+                let j = j as usize;
+                j < start && solver.particles.x(j)[1] < y - 0.1 * d
+            });
+            if below {
+                assert_eq!(solver.reference_pressure(&frame, i), frame.pressure[i]);
+                checked += 1;
+            }
+        }
+        assert!(checked > 5, "only {checked} first-order rows checked");
     }
 }

@@ -353,7 +353,9 @@ pub struct Fluid {
     /// a particle's gradient is taken relative to is capped at the largest pressure of its
     /// neighbours. Without the cap a particle whose pressure stands above all its
     /// neighbours' is driven into them by the gradient's self-term, and the peak grows step
-    /// by step (the tip of a dam break's surge; docs/free-surface-stability.md §2). It
+    /// by step (the tip of a dam break's surge; docs/free-surface-stability.md §2). A
+    /// neighbour on such a row counts with its own cap taken without the particle, so that
+    /// a peak of two particles is capped too (the jet on the elastic obstacle's face). It
     /// changes nothing where a particle's pressure lies within its neighbours' range.
     /// Default true.
     #[serde(default = "default_true")]
