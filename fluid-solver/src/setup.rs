@@ -40,6 +40,7 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
         courant: scene.time.courant,
         density_relaxation: fluid.density_relaxation,
         pressure_peak_limit: fluid.pressure_peak_limit,
+        pressure_peak_pairs: fluid.pressure_peak_pairs,
         reference_number_density: kernel.lattice_sum(info.spacing, info.dimension),
     };
     let stages = Stages {

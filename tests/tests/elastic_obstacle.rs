@@ -9,12 +9,13 @@
 //! Ryzhakov et al. 2010; digitised from their figures, about ±2 mm): every step converges;
 //! the obstacle stays at rest until the front arrives and starts to move when theirs do
 //! (0.14–0.17 s); at t = 0.2 s its top is displaced downstream within the range of their
-//! values there, widened by the digitisation error: 40.7 mm measured against 30.3–41.7 mm
+//! values there, widened by the digitisation error: 42.4 mm measured against 30.3–41.7 mm
 //! (28.3–43.7 mm with the error). Before the pressure-peak cap
 //! (docs/free-surface-stability.md §2) the run gave 47.2–49.7 mm, and 61.4 mm at
-//! Δt = 5e-5 s; with it 46.3 mm at 5e-5 s (docs/hard-cases.md §8b). Before the cap saw
-//! peaks of two particles (§2 there, "Peaks of two particles") 42.4 mm, and 47.0 mm with
-//! the nested-dissection LU, which changes only round-off (42.2 mm with it now).
+//! Δt = 5e-5 s; with it 46.3 mm at 5e-5 s (docs/hard-cases.md §8b). With the
+//! nested-dissection LU, which changes only round-off, 47.0 mm; with the option
+//! `fluid.pressure_peak_pairs` (§2 there, "Peaks of two particles") 40.7 mm, and 42.2 mm
+//! with that LU.
 
 use fsi_tests::harness::{column, read_csv, real_run, repo_root};
 use std::collections::BTreeMap;

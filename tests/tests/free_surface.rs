@@ -235,10 +235,11 @@ fn dam_break_with_the_multigrid_preconditioner_follows_martin_and_moyce() {
 /// Full resolution (by hand: `cargo test --release -p fsi-tests --test free_surface --
 /// --ignored`, ~20 min): 40 and 80 across, each against Martin & Moyce, and within 3 % of
 /// each other for 0.8 ≤ T ≤ 3. The target of issue #10, not met yet: as the scene stands,
-/// 80 across stops on a tip event (at T = 1.66–2.92 in runs that differ by round-off); with
-/// the `collisions` effect it runs to T = 3.24 with the energy within +0.21 % and within
-/// 1.6 % of 40 across, but its front leads Martin & Moyce by 11.8 % at T = 2.87 (8.2 % and
-/// 9.4 % in earlier runs; docs/free-surface-stability.md §2, "Peaks of two particles").
+/// 80 across stops on a tip event (at T = 2.19–2.92 in runs that differ by round-off); with
+/// the `collisions` effect it runs to T = 3.24, but round-off decides the rest: energy
+/// +0.21 % and front 8.2 % off Martin & Moyce in one run, +211 % (an event before T = 2.5)
+/// and 9.4 % in another; with `fluid.pressure_peak_pairs` +0.21 % and 11.8 % at T = 2.87,
+/// within 1.6 % of 40 across (docs/free-surface-stability.md §2, "Peaks of two particles").
 #[test]
 #[ignore = "full resolution, ~20 min"]
 fn dam_break_converges_between_40_and_80_across() {

@@ -85,6 +85,10 @@ pub struct Settings {
     /// largest (`fluid.pressure_peak_limit`; checkpoints written before it resume without).
     #[serde(default)]
     pub pressure_peak_limit: bool,
+    /// Also cap peaks of two particles (`fluid.pressure_peak_pairs`; off in checkpoints
+    /// written before it).
+    #[serde(default)]
+    pub pressure_peak_pairs: bool,
 }
 
 fn default_courant() -> f64 {

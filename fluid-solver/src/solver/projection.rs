@@ -70,9 +70,9 @@ impl<const D: usize> FluidSolver<D> {
     /// its neighbours' range — any smooth field, the hydrostatic band — nothing changes.
     ///
     /// A peak may be two particles: two neighbouring first-order rows whose pressures stand
-    /// above everything else around them would each be capped at the other's pressure, and
-    /// the cap would not act. A neighbour that is itself such a row therefore counts with
-    /// its own cap taken without `i` ([`FluidSolver::peak_neighbour`]). Found on the jet
+    /// above everything else around them are each capped at the other's pressure, and the
+    /// cap does not act. With `fluid.pressure_peak_pairs` a neighbour that is itself such a
+    /// row counts with its own cap taken without `i` ([`FluidSolver::peak_neighbour`]). Found on the jet
     /// running up the elastic obstacle's face (docs/free-surface-stability.md §2, "Peaks of
     /// two particles").
     pub(super) fn reference_pressure(&self, frame: &StepFrame<D>, i: usize) -> f64 {
@@ -91,11 +91,12 @@ impl<const D: usize> FluidSolver<D> {
             && frame.operators.order[i] == Order::First
     }
 
-    /// The pressure neighbour `j` of the capped row `i` counts with: p_j, or on a capped
-    /// row min(p_j, the largest pressure of j's fluid and wall neighbours other than i).
+    /// The pressure neighbour `j` of the capped row `i` counts with: p_j, or with
+    /// `pressure_peak_pairs` on a capped row min(p_j, the largest pressure of j's fluid and
+    /// wall neighbours other than i).
     fn peak_neighbour(&self, frame: &StepFrame<D>, j: usize, i: usize) -> f64 {
         let pressure = &frame.pressure;
-        if !self.peak_limited(frame, j) {
+        if !self.settings.pressure_peak_pairs || !self.peak_limited(frame, j) {
             return pressure[j];
         }
         let around = self.largest_around(frame, j, Some(i), |k| pressure[k]);
@@ -235,13 +236,14 @@ mod tests {
         let overrides = vec![format!("scene.spacing={}", 0.05715 / 10.0)];
         let scene = Scene::load(&path, &overrides).expect("scene");
         let mut solver = setup::solver::<2>(&scene, None).expect("solver");
+        solver.settings.pressure_peak_pairs = true;
         let frame = solver.begin_step(1, 2.0e-4).expect("frame");
         (solver, frame)
     }
 
     #[test]
     fn a_peak_of_two_particles_is_capped_at_what_surrounds_them() {
-        let (solver, mut frame) = column();
+        let (mut solver, mut frame) = column();
         let start = solver.particles.fictitious_start();
         let nf = solver.particles.fluid_count;
         let (i, j) = (0..nf)
@@ -258,8 +260,12 @@ mod tests {
         frame.pressure = vec![1.0; start];
         frame.pressure[i] = 3.0;
         frame.pressure[j] = 2.0;
+        // Without `pressure_peak_pairs` the pair caps itself: i at j's pressure.
+        solver.settings.pressure_peak_pairs = false;
+        assert_eq!(solver.reference_pressure(&frame, i), 2.0);
+        solver.settings.pressure_peak_pairs = true;
         // The pair stands above everything around it: both are capped at 1, not at each
-        // other's pressure (the cap as it was gave i the reference 2).
+        // other's pressure.
         assert_eq!(solver.reference_pressure(&frame, i), 1.0);
         assert_eq!(solver.reference_pressure(&frame, j), 1.0);
         // A single peak, as before.

@@ -353,13 +353,19 @@ pub struct Fluid {
     /// a particle's gradient is taken relative to is capped at the largest pressure of its
     /// neighbours. Without the cap a particle whose pressure stands above all its
     /// neighbours' is driven into them by the gradient's self-term, and the peak grows step
-    /// by step (the tip of a dam break's surge; docs/free-surface-stability.md §2). A
-    /// neighbour on such a row counts with its own cap taken without the particle, so that
-    /// a peak of two particles is capped too (the jet on the elastic obstacle's face). It
+    /// by step (the tip of a dam break's surge; docs/free-surface-stability.md §2). It
     /// changes nothing where a particle's pressure lies within its neighbours' range.
     /// Default true.
     #[serde(default = "default_true")]
     pub pressure_peak_limit: bool,
+    /// With `pressure_peak_limit`, also cap peaks of two particles: a neighbour on such a
+    /// row counts with its own cap taken without the particle, so that two neighbouring
+    /// rows standing above everything around them are capped at what surrounds them
+    /// instead of at each other's pressure (found in the jet on the elastic obstacle's
+    /// face; docs/free-surface-stability.md §2, "Peaks of two particles"). Off by default:
+    /// the full-resolution obstacle scene stops at t = 0.319 s with it. Default false.
+    #[serde(default)]
+    pub pressure_peak_pairs: bool,
     /// `collisions`: pairs of fluid particles closer than this fraction of the spacing that
     /// approach each other collide, in [0.05, 0.99]. Default 0.7.
     #[serde(default = "default_collision_distance")]
@@ -470,6 +476,7 @@ impl Default for Fluid {
             shifting_coefficient: default_shifting_coefficient(),
             density_relaxation: default_density_relaxation(),
             pressure_peak_limit: true,
+            pressure_peak_pairs: false,
             collision_distance: default_collision_distance(),
             collision_restitution: default_collision_restitution(),
             conditioning_floor: default_conditioning_floor(),
