@@ -72,15 +72,17 @@ impl<const D: usize> FluidSolver<D> {
     /// A peak may be two particles: two neighbouring first-order rows whose pressures stand
     /// above everything else around them are each capped at the other's pressure, and the
     /// cap does not act. With `fluid.pressure_peak_pairs` a neighbour that is itself such a
-    /// row counts with its own cap taken without `i` ([`FluidSolver::peak_neighbour`]). Found on the jet
-    /// running up the elastic obstacle's face (docs/free-surface-stability.md §2, "Peaks of
-    /// two particles").
+    /// row counts with its own cap taken without `i` ([`FluidSolver::peak_neighbour`]).
+    /// Found on the jet running up the elastic obstacle's face
+    /// (docs/free-surface-stability.md §2, "Peaks of two particles"). A row with no fluid or
+    /// wall neighbour keeps p_i.
     pub(super) fn reference_pressure(&self, frame: &StepFrame<D>, i: usize) -> f64 {
         if !self.peak_limited(frame, i) {
             return frame.pressure[i];
         }
-        let top = self.largest_around(frame, i, None, |j| self.peak_neighbour(frame, j, i));
-        frame.pressure[i].min(top.unwrap_or(frame.pressure[i]))
+        let own = frame.pressure[i];
+        self.largest_around(frame, i, None, |j| self.peak_neighbour(frame, j, i))
+            .map_or(own, |top| own.min(top))
     }
 
     /// Whether fluid particle `i`'s gradient reference is capped (`reference_pressure`).
@@ -99,8 +101,8 @@ impl<const D: usize> FluidSolver<D> {
         if !self.settings.pressure_peak_pairs || !self.peak_limited(frame, j) {
             return pressure[j];
         }
-        let around = self.largest_around(frame, j, Some(i), |k| pressure[k]);
-        pressure[j].min(around.unwrap_or(pressure[j]))
+        self.largest_around(frame, j, Some(i), |k| pressure[k])
+            .map_or(pressure[j], |around| pressure[j].min(around))
     }
 
     /// The largest `value` over particle `i`'s fluid and wall neighbours other than
