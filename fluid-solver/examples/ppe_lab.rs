@@ -18,8 +18,13 @@ use std::time::Instant;
 
 fn lu_of(m: &SparseMatrix) -> faer::sparse::linalg::solvers::Lu<usize, f64> {
     let n = m.size();
-    let symbolic =
-        SymbolicSparseColMat::new_checked(n, n, m.row_offsets.clone(), None, m.columns.clone());
+    let symbolic = SymbolicSparseColMat::new_checked(
+        n,
+        n,
+        m.row_offsets.clone(),
+        None,
+        m.columns.iter().map(|&c| c as usize).collect(),
+    );
     SparseColMat::new(symbolic, m.values.clone())
         .sp_lu()
         .expect("lu")
@@ -32,7 +37,7 @@ fn lu32_of(m: &SparseMatrix) -> faer::sparse::linalg::solvers::Lu<u32, f32> {
         n,
         m.row_offsets.iter().map(|&v| v as u32).collect(),
         None,
-        m.columns.iter().map(|&v| v as u32).collect(),
+        m.columns.clone(),
     );
     SparseColMat::new(symbolic, m.values.iter().map(|&v| v as f32).collect())
         .sp_lu()

@@ -8,8 +8,9 @@ use serde::{Deserialize, Serialize};
 pub struct SparseMatrix {
     /// `rows + 1` offsets.
     pub row_offsets: Vec<usize>,
-    /// Column of every entry, sorted within a row.
-    pub columns: Vec<usize>,
+    /// Column of every entry, sorted within a row (u32: a product with the matrix is
+    /// memory-bound, and the PPE never has 2³² unknowns).
+    pub columns: Vec<u32>,
     /// Value of every entry.
     pub values: Vec<f64>,
 }
@@ -32,7 +33,7 @@ impl SparseMatrix {
     /// allocates (the PPE is assembled this way every step).
     pub fn from_row_writer(n: usize, write: impl Fn(usize, &mut Vec<(usize, f64)>) + Sync) -> Self {
         const CHUNK: usize = 1024;
-        let parts: Vec<(Vec<usize>, Vec<usize>, Vec<f64>)> = (0..n.div_ceil(CHUNK))
+        let parts: Vec<(Vec<usize>, Vec<u32>, Vec<f64>)> = (0..n.div_ceil(CHUNK))
             .into_par_iter()
             .map(|c| {
                 let rows = c * CHUNK..((c + 1) * CHUNK).min(n);
@@ -44,7 +45,7 @@ impl SparseMatrix {
                     write(row, &mut entries);
                     merge_entries(&mut entries);
                     lengths.push(entries.len());
-                    columns.extend(entries.iter().map(|e| e.0));
+                    columns.extend(entries.iter().map(|e| e.0 as u32));
                     values.extend(entries.iter().map(|e| e.1));
                 }
                 (lengths, columns, values)
@@ -91,7 +92,7 @@ impl SparseMatrix {
                 *out = self.columns[range.clone()]
                     .iter()
                     .zip(&self.values[range])
-                    .map(|(&c, &v)| v * x[c])
+                    .map(|(&c, &v)| v * x[c as usize])
                     .sum();
             });
     }
@@ -104,24 +105,40 @@ impl SparseMatrix {
         if m == 0 {
             return Vec::new();
         }
-        // Row-major: the m products of row r side by side.
-        let mut rows = vec![0.0; n * m];
-        rows.par_chunks_mut(m)
+        // Blocks of rows in parallel, each writing its stretch of every y_k directly.
+        let mut ys = vec![vec![0.0; n]; m];
+        let mut blocks: Vec<Vec<&mut [f64]>> = (0..n.div_ceil(MANY_ROWS))
+            .map(|_| Vec::with_capacity(m))
+            .collect();
+        for y in &mut ys {
+            for (block, stretch) in blocks.iter_mut().zip(y.chunks_mut(MANY_ROWS)) {
+                block.push(stretch);
+            }
+        }
+        blocks
+            .into_par_iter()
             .enumerate()
-            .with_min_len(1024)
-            .for_each(|(r, out)| {
-                let range = self.row_offsets[r]..self.row_offsets[r + 1];
-                let (columns, values) = (&self.columns[range.clone()], &self.values[range]);
-                for (out, x) in out.iter_mut().zip(xs) {
-                    *out = columns.iter().zip(values).map(|(&c, &v)| v * x[c]).sum();
+            .for_each(|(b, mut outputs)| {
+                let first = b * MANY_ROWS;
+                for k in 0..outputs[0].len() {
+                    let r = first + k;
+                    let range = self.row_offsets[r]..self.row_offsets[r + 1];
+                    let (columns, values) = (&self.columns[range.clone()], &self.values[range]);
+                    for (out, x) in outputs.iter_mut().zip(xs) {
+                        out[k] = columns
+                            .iter()
+                            .zip(values)
+                            .map(|(&c, &v)| v * x[c as usize])
+                            .sum();
+                    }
                 }
             });
-        (0..m)
-            .into_par_iter()
-            .map(|k| rows.iter().skip(k).step_by(m).copied().collect())
-            .collect()
+        ys
     }
 }
+
+/// Rows per parallel block of [`SparseMatrix::multiply_many`].
+const MANY_ROWS: usize = 1024;
 
 impl SparseMatrix {
     /// Aᵀ (its rows are the columns of A, in the CSR form of A; columns stay sorted).
@@ -129,7 +146,7 @@ impl SparseMatrix {
         let n = self.size();
         let mut row_offsets = vec![0usize; n + 1];
         for &c in &self.columns {
-            row_offsets[c + 1] += 1;
+            row_offsets[c as usize + 1] += 1;
         }
         for c in 0..n {
             row_offsets[c + 1] += row_offsets[c];
@@ -138,8 +155,8 @@ impl SparseMatrix {
         let (mut columns, mut values) = (vec![0; self.columns.len()], vec![0.0; self.values.len()]);
         for r in 0..n {
             for k in self.row_offsets[r]..self.row_offsets[r + 1] {
-                let c = self.columns[k];
-                columns[next[c]] = r;
+                let c = self.columns[k] as usize;
+                columns[next[c]] = r as u32;
                 values[next[c]] = self.values[k];
                 next[c] += 1;
             }

@@ -85,7 +85,7 @@ impl Csr {
     fn from_square(a: &SparseMatrix) -> Self {
         Self {
             offsets: a.row_offsets.clone(),
-            columns: a.columns.iter().map(|&c| c as u32).collect(),
+            columns: a.columns.clone(),
             values: a.values.clone(),
             width: a.size(),
         }

@@ -24,7 +24,7 @@ impl IncompleteLu {
         let mut diagonal = vec![usize::MAX; n];
         for r in 0..n {
             for k in matrix.row_offsets[r]..matrix.row_offsets[r + 1] {
-                if matrix.columns[k] == r {
+                if matrix.columns[k] as usize == r {
                     diagonal[r] = k;
                 }
             }
@@ -36,10 +36,10 @@ impl IncompleteLu {
         for r in 0..n {
             let range = factors.row_offsets[r]..factors.row_offsets[r + 1];
             for k in range.clone() {
-                position[factors.columns[k]] = k;
+                position[factors.columns[k] as usize] = k;
             }
             for k in range.clone() {
-                let c = factors.columns[k];
+                let c = factors.columns[k] as usize;
                 if c >= r {
                     break;
                 }
@@ -50,14 +50,14 @@ impl IncompleteLu {
                 let factor = factors.values[k] / pivot;
                 factors.values[k] = factor;
                 for m in diagonal[c] + 1..factors.row_offsets[c + 1] {
-                    let p = position[factors.columns[m]];
+                    let p = position[factors.columns[m] as usize];
                     if p != usize::MAX {
                         factors.values[p] -= factor * factors.values[m];
                     }
                 }
             }
             for k in range {
-                position[factors.columns[k]] = usize::MAX;
+                position[factors.columns[k] as usize] = usize::MAX;
             }
         }
         Some(Self { factors, diagonal })
@@ -69,14 +69,14 @@ impl IncompleteLu {
         for r in 0..x.len() {
             let mut sum = x[r];
             for k in f.row_offsets[r]..self.diagonal[r] {
-                sum -= f.values[k] * x[f.columns[k]];
+                sum -= f.values[k] * x[f.columns[k] as usize];
             }
             x[r] = sum;
         }
         for r in (0..x.len()).rev() {
             let mut sum = x[r];
             for k in self.diagonal[r] + 1..f.row_offsets[r + 1] {
-                sum -= f.values[k] * x[f.columns[k]];
+                sum -= f.values[k] * x[f.columns[k] as usize];
             }
             x[r] = sum / f.values[self.diagonal[r]];
         }
@@ -104,7 +104,7 @@ impl CoarseCorrection {
                 continue;
             }
             for k in matrix.row_offsets[r]..matrix.row_offsets[r + 1] {
-                let ac = aggregate[matrix.columns[k]];
+                let ac = aggregate[matrix.columns[k] as usize];
                 if ac != u32::MAX {
                     coarse[(ar as usize, ac as usize)] += matrix.values[k];
                 }
@@ -242,7 +242,7 @@ impl Lagged {
                     n,
                     matrix.row_offsets.iter().map(|&v| v as u32).collect(),
                     None,
-                    matrix.columns.iter().map(|&v| v as u32).collect(),
+                    matrix.columns.clone(),
                 );
                 let values = matrix.values.iter().map(|&v| v as f32).collect();
                 let lu = SparseColMat::new(symbolic, values)
@@ -342,7 +342,7 @@ pub(super) fn sparse_lu(
         n,
         matrix.row_offsets.clone(),
         None,
-        matrix.columns.clone(),
+        matrix.columns.iter().map(|&c| c as usize).collect(),
     );
     let transpose = SparseColMat::new(symbolic, matrix.values.clone());
     transpose.sp_lu().map_err(|e| FluidError::Factorisation {

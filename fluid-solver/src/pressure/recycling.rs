@@ -1,7 +1,6 @@
 //! First guesses of a PPE solve from earlier solutions.
 
 use super::SparseMatrix;
-use super::krylov::norm;
 use rayon::prelude::*;
 
 /// First guesses from earlier solutions: an orthonormal basis q_k of images A y_k of
@@ -33,28 +32,77 @@ impl Recycler {
     }
 
     /// Adds a pair with A y = q, orthogonalised against the basis by classical Gram–Schmidt
-    /// applied twice (one fused pass over the basis each); dropped if dependent.
+    /// applied twice; dropped if dependent. Four passes over the rows: the first
+    /// coefficients with ‖q‖; the first subtraction with the second coefficients; the
+    /// second subtraction with the remaining length; then q and y (by both coefficient
+    /// sets at once) normalised.
     pub fn add(&mut self, mut q: Vec<f64>, mut y: Vec<f64>) {
-        let original = norm(&q);
+        let (first, original) = self.orthogonalise(&mut q, None, true);
+        let original = original.sqrt();
         if original == 0.0 || !original.is_finite() {
             return;
         }
-        for _ in 0..2 {
-            let c = self.coefficients(&q);
-            self.subtract(&c, &mut q, Some(&mut y));
-        }
-        let length = norm(&q);
+        let (second, _) = self.orthogonalise(&mut q, Some(&first), true);
+        let (_, length) = self.orthogonalise(&mut q, Some(&second), false);
+        let length = length.sqrt();
         if length <= 1e-10 * original {
             return;
         }
-        q.par_iter_mut()
-            .zip(y.par_iter_mut())
-            .with_min_len(RECYCLER_CHUNK)
-            .for_each(|(q, y)| {
-                *q /= length;
-                *y /= length;
+        let c: Vec<f64> = first.iter().zip(&second).map(|(a, b)| a + b).collect();
+        let pairs = &self.pairs;
+        q.par_chunks_mut(RECYCLER_CHUNK)
+            .zip(y.par_chunks_mut(RECYCLER_CHUNK))
+            .enumerate()
+            .for_each(|(chunk, (q, y))| {
+                let offset = chunk * RECYCLER_CHUNK;
+                for ((_, yk), c) in pairs.iter().zip(&c) {
+                    for (y, yk) in y.iter_mut().zip(&yk[offset..]) {
+                        *y -= c * yk;
+                    }
+                }
+                q.iter_mut().for_each(|q| *q /= length);
+                y.iter_mut().for_each(|y| *y /= length);
             });
         self.pairs.push((q, y));
+    }
+
+    /// One pass over the rows: q −= Σ_k c_k q_k when `subtract` is given, then the
+    /// coefficients q_k · q (when `coefficients`) and q · q of the result. Chunks are
+    /// summed in order, so the result does not depend on the threads' schedule.
+    fn orthogonalise(
+        &self,
+        q: &mut [f64],
+        subtract: Option<&[f64]>,
+        coefficients: bool,
+    ) -> (Vec<f64>, f64) {
+        let pairs = &self.pairs;
+        let m = if coefficients { pairs.len() } else { 0 };
+        let partial: Vec<(Vec<f64>, f64)> = q
+            .par_chunks_mut(RECYCLER_CHUNK)
+            .enumerate()
+            .map(|(chunk, q)| {
+                let offset = chunk * RECYCLER_CHUNK;
+                if let Some(c) = subtract {
+                    for ((qk, _), c) in pairs.iter().zip(c) {
+                        for (q, qk) in q.iter_mut().zip(&qk[offset..]) {
+                            *q -= c * qk;
+                        }
+                    }
+                }
+                let dots = pairs[..m]
+                    .iter()
+                    .map(|(qk, _)| q.iter().zip(&qk[offset..]).map(|(q, qk)| q * qk).sum())
+                    .collect();
+                (dots, q.iter().map(|q| q * q).sum())
+            })
+            .collect();
+        let mut dots = vec![0.0; m];
+        let mut squares = 0.0;
+        for (d, s) in partial {
+            dots.iter_mut().zip(&d).for_each(|(a, b)| *a += b);
+            squares += s;
+        }
+        (dots, squares)
     }
 
     /// c_k = q_k · b for every basis vector, in one pass over the rows.
@@ -83,33 +131,6 @@ impl Recycler {
                     a
                 },
             )
-    }
-
-    /// q −= Σ c_k q_k and y −= Σ c_k y_k (or, with `y = None`, only q), one pass.
-    fn subtract(&self, c: &[f64], q: &mut [f64], y: Option<&mut [f64]>) {
-        let pairs = &self.pairs;
-        q.par_chunks_mut(RECYCLER_CHUNK)
-            .enumerate()
-            .for_each(|(chunk, q)| {
-                let offset = chunk * RECYCLER_CHUNK;
-                for ((qk, _), c) in pairs.iter().zip(c) {
-                    for (q, qk) in q.iter_mut().zip(&qk[offset..]) {
-                        *q -= c * qk;
-                    }
-                }
-            });
-        if let Some(y) = y {
-            y.par_chunks_mut(RECYCLER_CHUNK)
-                .enumerate()
-                .for_each(|(chunk, y)| {
-                    let offset = chunk * RECYCLER_CHUNK;
-                    for ((_, yk), c) in pairs.iter().zip(c) {
-                        for (y, yk) in y.iter_mut().zip(&yk[offset..]) {
-                            *y -= c * yk;
-                        }
-                    }
-                });
-        }
     }
 
     /// The minimal-residual guess for `b` over the basis (`None` if empty).
@@ -146,3 +167,97 @@ impl Recycler {
 
 /// Rows per parallel chunk of the recycler's fused passes.
 const RECYCLER_CHUNK: usize = 4096;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A non-symmetric, diagonally dominant matrix over more rows than one chunk.
+    fn matrix(n: usize) -> SparseMatrix {
+        let rows = (0..n)
+            .map(|r| {
+                let mut row = vec![(r, 4.0 + (r as f64).sin())];
+                row.push(((r + 1) % n, -1.0));
+                row.push(((r + n - 1) % n, -1.5));
+                row.push(((r * 7 + 3) % n, 0.3));
+                row
+            })
+            .collect();
+        SparseMatrix::from_rows(rows)
+    }
+
+    fn product(a: &SparseMatrix, x: &[f64]) -> Vec<f64> {
+        let mut y = vec![0.0; x.len()];
+        a.multiply(x, &mut y);
+        y
+    }
+
+    fn dot(a: &[f64], b: &[f64]) -> f64 {
+        a.iter().zip(b).map(|(a, b)| a * b).sum()
+    }
+
+    /// The basis is orthonormal, each pair keeps A y = q, a solution that depends on the
+    /// others is dropped, and the guess solves a right-hand side in the span exactly and
+    /// leaves any other with a residual orthogonal to the basis (the minimal residual).
+    #[test]
+    fn basis_is_orthonormal_and_the_guess_minimises_the_residual() {
+        let n = 3 * RECYCLER_CHUNK + 123;
+        let a = matrix(n);
+        let field = |k: usize| -> Vec<f64> {
+            (0..n)
+                .map(|i| ((i * (k + 1)) as f64 * 1e-3).cos() + k as f64 * 1e-2)
+                .collect()
+        };
+        let (y0, y1, y2) = (field(0), field(1), field(2));
+        let dependent: Vec<f64> = (0..n).map(|i| 2.0 * y0[i] - 0.5 * y2[i]).collect();
+        let recycler = Recycler::new(&a, &[y0.clone(), y1.clone(), y2.clone(), dependent]);
+        assert_eq!(recycler.len(), 3, "the dependent solution is dropped");
+        for (k, (qk, yk)) in recycler.pairs.iter().enumerate() {
+            for (l, (ql, _)) in recycler.pairs.iter().enumerate() {
+                let expected = if k == l { 1.0 } else { 0.0 };
+                assert!((dot(qk, ql) - expected).abs() < 1e-12, "q_{k} · q_{l}");
+            }
+            let image = product(&a, yk);
+            let error = image
+                .iter()
+                .zip(qk)
+                .map(|(a, q)| (a - q).powi(2))
+                .sum::<f64>();
+            assert!(error.sqrt() < 1e-12, "A y_{k} = q_{k}: {}", error.sqrt());
+        }
+        // In the span: b = A (y0 − 3 y1 + y2) is solved exactly.
+        let x: Vec<f64> = (0..n).map(|i| y0[i] - 3.0 * y1[i] + y2[i]).collect();
+        let b = product(&a, &x);
+        let guess = recycler.guess(&b).expect("a basis");
+        let error = guess
+            .iter()
+            .zip(&x)
+            .map(|(g, x)| (g - x).powi(2))
+            .sum::<f64>();
+        assert!(
+            error.sqrt() < 1e-10 * dot(&x, &x).sqrt(),
+            "guess error {}",
+            error.sqrt()
+        );
+        // Outside it: the residual b − A x₀ is orthogonal to every q_k.
+        let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+        let guess = recycler.guess(&b).expect("a basis");
+        let residual: Vec<f64> = b
+            .iter()
+            .zip(product(&a, &guess))
+            .map(|(b, ax)| b - ax)
+            .collect();
+        for (qk, _) in &recycler.pairs {
+            assert!(dot(qk, &residual).abs() < 1e-10 * dot(&b, &b).sqrt());
+        }
+    }
+
+    /// An empty or zero solution adds nothing; no basis, no guess.
+    #[test]
+    fn zero_solutions_give_no_basis() {
+        let a = matrix(100);
+        let recycler = Recycler::new(&a, &[vec![0.0; 100], vec![1.0; 7]]);
+        assert!(recycler.is_empty());
+        assert!(recycler.guess(&[1.0; 100]).is_none());
+    }
+}

@@ -499,7 +499,7 @@ impl<T: Stored> SymmetricLu<T> {
         for k in 0..w {
             let original = self.order[f + k] as usize;
             for e in transpose.row_offsets[original]..transpose.row_offsets[original + 1] {
-                let r = position[transpose.columns[e]] as usize;
+                let r = position[transpose.columns[e] as usize] as usize;
                 if r >= f {
                     if mapped[r] != s as u32 {
                         return Err(outside(r));
@@ -508,7 +508,7 @@ impl<T: Stored> SymmetricLu<T> {
                 }
             }
             for e in matrix.row_offsets[original]..matrix.row_offsets[original + 1] {
-                let c = position[matrix.columns[e]] as usize;
+                let c = position[matrix.columns[e] as usize] as usize;
                 if c >= l {
                     if mapped[c] != s as u32 {
                         return Err(outside(c));
@@ -1042,7 +1042,7 @@ fn symmetric_row(
     out.clear();
     for a in [matrix, transpose] {
         let entries = &a.columns[a.row_offsets[r]..a.row_offsets[r + 1]];
-        out.extend(entries.iter().copied().filter(|&c| keep(c)));
+        out.extend(entries.iter().map(|&c| c as usize).filter(|&c| keep(c)));
     }
     out.sort_unstable();
     out.dedup();
