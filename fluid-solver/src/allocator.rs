@@ -27,3 +27,15 @@ pub fn keep_freed_memory() {
         libc::mallopt(libc::M_TRIM_THRESHOLD, TRIM_THRESHOLD);
     }
 }
+
+/// `n` default values (zeros), written by the rayon threads. A reused heap block is not
+/// known to be zero, so `vec![0.0; n]` then clears it in one serial memset; for the
+/// operator weights (tens of MB a step at 22 300 particles) that cost 1–2 ms of a step
+/// (`examples/stage_timing.rs`: the operators stage 12.7 → 11.7 and 16.3 → 14.2 ms in two
+/// back-to-back pairs).
+pub fn zeroed<T: Copy + Default + Send + Sync>(n: usize) -> Vec<T> {
+    use rayon::prelude::*;
+    let mut v = Vec::with_capacity(n);
+    v.par_extend(rayon::iter::repeat_n(T::default(), n));
+    v
+}

@@ -99,8 +99,8 @@ impl<const D: usize> Operators<D> {
         let offsets = &stencil.neighbours.offsets;
         let pairs = offsets[end] - offsets[first];
         let mut all = Self {
-            gradient: vec![0.0; pairs * D],
-            laplacian: vec![0.0; pairs],
+            gradient: crate::allocator::zeroed(pairs * D),
+            laplacian: crate::allocator::zeroed(pairs),
             order: vec![Order::None; end - first],
             first_row: first,
             first_pair: offsets[first],

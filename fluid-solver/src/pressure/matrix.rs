@@ -59,7 +59,10 @@ impl SparseMatrix {
             }
         }
         let total = row_offsets[n];
-        let (mut columns, mut values) = (vec![0; total], vec![0.0; total]);
+        let (mut columns, mut values) = (
+            crate::allocator::zeroed(total),
+            crate::allocator::zeroed(total),
+        );
         let mut targets = Vec::with_capacity(parts.len());
         let (mut c_rest, mut v_rest) = (columns.as_mut_slice(), values.as_mut_slice());
         for (_, c, _) in &parts {
