@@ -194,9 +194,9 @@ fn check_dam_break(
     );
 }
 
-/// Dam break, square column, 40 particles across: the front against Martin & Moyce, the
-/// volume within 2 % to T = 3 (1.15 % measured), the energy within issue #10's 1 % of its
-/// initial value to T = 3 (+0.52 % measured; before the pressure-peak cap tip events after
+/// Dam break, square column, 40 particles across: the front against Martin & Moyce (worst
+/// 9.2 % measured, at T = 2.87), the volume within 2 % to T = 3 (1.20 % measured), the
+/// energy within issue #10's 1 % of its initial value to T = 3 (+0.52 % measured; before the pressure-peak cap tip events after
 /// T = 2.5 raised it to +1.15 %, and in two of five runs at Δt = 1.98–2.02e-4 s by 5–87 %).
 #[test]
 fn dam_break_front_follows_martin_and_moyce() {
@@ -234,8 +234,10 @@ fn dam_break_with_the_multigrid_preconditioner_follows_martin_and_moyce() {
 
 /// Full resolution (by hand: `cargo test --release -p fsi-tests --test free_surface --
 /// --ignored`, ~20 min): 40 and 80 across, each against Martin & Moyce, and within 3 % of
-/// each other for 0.8 ≤ T ≤ 3. The target of issue #10, not met yet: as the scene stands,
-/// 80 across stops on a tip event (at T = 2.19–2.92 in runs that differ by round-off); with
+/// each other for 0.8 ≤ T ≤ 3. The target of issue #10, not met yet: on 9e7fb96 80 across
+/// ran to T = 3.23 (energy +0.22 %, volume 0.43 %, within 1.3 % of 40 across) but led Martin
+/// & Moyce by 10.5 % at T = 2.87; in earlier builds it stopped on a tip event (at
+/// T = 2.19–2.92 in runs that differ by round-off); with
 /// the `collisions` effect it runs to T = 3.24, but round-off decides the rest: energy
 /// +0.21 % and front 8.2 % off Martin & Moyce in one run, +211 % (an event before T = 2.5)
 /// and 9.4 % in another; with `fluid.pressure_peak_pairs` +0.21 % and 11.8 % at T = 2.87,
