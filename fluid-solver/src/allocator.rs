@@ -30,9 +30,9 @@ pub fn keep_freed_memory() {
 
 /// `n` default values (zeros), written by the rayon threads. A reused heap block is not
 /// known to be zero, so `vec![0.0; n]` then clears it in one serial memset; for the
-/// operator weights (tens of MB a step at 22 300 particles) that cost 1–2 ms of a step
-/// (`examples/stage_timing.rs`: the operators stage 12.7 → 11.7 and 16.3 → 14.2 ms in two
-/// back-to-back pairs).
+/// operator weights (tens of MB a step at 22 300 particles) perf put 1.1 % of the
+/// benchmark step's samples in that memset. (The whole-process gain was within the
+/// machine's noise: 0.98, 0.89–1.32, over 10 pairs of `examples/stage_timing.rs`.)
 pub fn zeroed<T: Copy + Default + Send + Sync>(n: usize) -> Vec<T> {
     use rayon::prelude::*;
     let mut v = Vec::with_capacity(n);

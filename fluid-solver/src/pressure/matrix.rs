@@ -109,7 +109,7 @@ impl SparseMatrix {
             return Vec::new();
         }
         // Blocks of rows in parallel, each writing its stretch of every y_k directly.
-        let mut ys = vec![vec![0.0; n]; m];
+        let mut ys: Vec<Vec<f64>> = (0..m).map(|_| crate::allocator::zeroed(n)).collect();
         let mut blocks: Vec<Vec<&mut [f64]>> = (0..n.div_ceil(MANY_ROWS))
             .map(|_| Vec::with_capacity(m))
             .collect();

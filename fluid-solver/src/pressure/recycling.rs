@@ -210,8 +210,13 @@ mod tests {
         };
         let (y0, y1, y2) = (field(0), field(1), field(2));
         let dependent: Vec<f64> = (0..n).map(|i| 2.0 * y0[i] - 0.5 * y2[i]).collect();
-        let recycler = Recycler::new(&a, &[y0.clone(), y1.clone(), y2.clone(), dependent]);
-        assert_eq!(recycler.len(), 3, "the dependent solution is dropped");
+        // Nearly dependent: one Gram–Schmidt round leaves it orthogonal only to about
+        // 1e-16 / 1e-6 = 1e-10, so the checks below need the second round on q and on y.
+        let near: Vec<f64> = (0..n)
+            .map(|i| y1[i] + 1e-6 * ((i as f64) * 0.011).sin())
+            .collect();
+        let recycler = Recycler::new(&a, &[y0.clone(), y1.clone(), y2.clone(), dependent, near]);
+        assert_eq!(recycler.len(), 4, "the dependent solution is dropped");
         for (k, (qk, yk)) in recycler.pairs.iter().enumerate() {
             for (l, (ql, _)) in recycler.pairs.iter().enumerate() {
                 let expected = if k == l { 1.0 } else { 0.0 };
@@ -223,7 +228,10 @@ mod tests {
                 .zip(qk)
                 .map(|(a, q)| (a - q).powi(2))
                 .sum::<f64>();
-            assert!(error.sqrt() < 1e-12, "A y_{k} = q_{k}: {}", error.sqrt());
+            // The nearly dependent pair is normalised by a length 1e-6 of its image's: the
+            // products' rounding (1e-16) grows to about 1e-10 in it.
+            let bound = if k == 3 { 1e-8 } else { 1e-12 };
+            assert!(error.sqrt() < bound, "A y_{k} = q_{k}: {}", error.sqrt());
         }
         // In the span: b = A (y0 − 3 y1 + y2) is solved exactly.
         let x: Vec<f64> = (0..n).map(|i| y0[i] - 3.0 * y1[i] + y2[i]).collect();
