@@ -1,6 +1,7 @@
 //! Accelerators: how the next interface velocity u^{l+1} is made from the current iterate u^l
 //! and its residual r^{l+1} = ũ^{l+1} − u^l (physics notes §2: sign-corrected eqs. 43–45).
 
+use crate::vector::{dot, subtract_then_dot};
 use protocol::scene::coupling::Accelerator as AcceleratorConfig;
 
 /// Turns an iterate and its residual into the next iterate.
@@ -190,10 +191,6 @@ impl Accelerator for Aitken {
         *self = decode(self.name(), bytes)?;
         Ok(())
     }
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// One column pair of the quasi-Newton model: a change of residual and the change of output
@@ -430,12 +427,18 @@ impl Accelerator for IqnIls {
             let w = &mut rest[0];
             copy_into(w, &column.residual);
             let original = dot(w, w).sqrt();
-            for qi in done.iter() {
-                let c = dot(qi, w);
-                w.iter_mut().zip(qi).for_each(|(x, y)| *x -= c * y);
+            // Modified Gram–Schmidt, each subtraction fused with the next coefficient (or,
+            // after the last, the remaining length): one pass over w per kept column.
+            let mut c = done.first().map_or(0.0, |q0| dot(q0, w));
+            let mut squared = if done.is_empty() { dot(w, w) } else { 0.0 };
+            for (i, qi) in done.iter().enumerate() {
                 coefficients.push(c);
+                match done.get(i + 1) {
+                    Some(next) => c = subtract_then_dot(w, c, qi, Some(next)),
+                    None => squared = subtract_then_dot(w, c, qi, None),
+                }
             }
-            let length = dot(w, w).sqrt();
+            let length = squared.sqrt();
             if original == 0.0 || length < *filter * original {
                 *filtered += 1;
                 continue;

@@ -1,10 +1,11 @@
 //! Convergence measures on the residual r = ũ − u of the fictitious-particle velocities.
 
+use crate::vector::dot;
 use protocol::scene::coupling::{Convergence as ConvergenceConfig, Require};
 
 /// Euclidean norm.
 pub fn norm(values: &[f64]) -> f64 {
-    values.iter().map(|v| v * v).sum::<f64>().sqrt()
+    dot(values, values).sqrt()
 }
 
 /// Root mean square over all components.

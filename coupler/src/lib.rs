@@ -7,3 +7,4 @@ pub mod convergence;
 pub mod output;
 pub mod scheme;
 pub mod stability;
+pub mod vector;

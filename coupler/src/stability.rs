@@ -25,6 +25,7 @@
 //! only for λ_max < 1.
 
 use crate::convergence::{norm, rms};
+use crate::vector::dot;
 use protocol::scene::Scene;
 use protocol::scene::added_mass;
 use protocol::{CouplerLink, DriverError, StepInfo};
@@ -214,10 +215,6 @@ fn fallback_direction(n: usize) -> Vec<f64> {
     let length = norm(&v);
     v.iter_mut().for_each(|x| *x /= length);
     v
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// Ritz values of the upper-Hessenberg `h` (m × m), largest modulus first.
