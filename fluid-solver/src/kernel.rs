@@ -92,22 +92,74 @@ impl Kernel {
     /// F(r) = W′(r) / r (1/m^(D+2)), so that ∇ᵢWᵢⱼ = F (xᵢ − xⱼ). F ≤ 0 and finite at r = 0.
     pub fn gradient_factor(&self, r: f64) -> f64 {
         let h = self.smoothing_length;
-        let q = r / h;
-        if q >= 2.0 {
-            return 0.0;
-        }
         let s = self.normalisation / (h * h);
         match self.shape {
-            KernelShape::WendlandC2 => -5.0 * s * (1.0 - 0.5 * q).powi(3),
-            KernelShape::CubicSpline if q < 1.0 => s * (-3.0 + 2.25 * q),
-            KernelShape::CubicSpline => -0.75 * s * (2.0 - q).powi(2) / q,
+            KernelShape::WendlandC2 => wendland_factor(r / h, s),
+            KernelShape::CubicSpline => cubic_factor(r / h, s),
         }
+    }
+
+    /// Replaces every length r in `values` by [`Kernel::gradient_factor`]`(r)` (the same
+    /// operations on each, so the same bits; the shape is chosen once for all of them, and
+    /// the loop runs on the vector units).
+    pub fn gradient_factors(&self, values: &mut [f64]) {
+        let h = self.smoothing_length;
+        let s = self.normalisation / (h * h);
+        match self.shape {
+            KernelShape::WendlandC2 => values
+                .iter_mut()
+                .for_each(|v| *v = wendland_factor(*v / h, s)),
+            KernelShape::CubicSpline => {
+                values.iter_mut().for_each(|v| *v = cubic_factor(*v / h, s))
+            }
+        }
+    }
+}
+
+/// F of the Wendland C2 kernel at q = r/h, with s = σ/h².
+#[inline(always)]
+fn wendland_factor(q: f64, s: f64) -> f64 {
+    if q >= 2.0 {
+        0.0
+    } else {
+        -5.0 * s * (1.0 - 0.5 * q).powi(3)
+    }
+}
+
+/// F of the cubic spline at q = r/h, with s = σ/h².
+#[inline(always)]
+fn cubic_factor(q: f64, s: f64) -> f64 {
+    if q >= 2.0 {
+        0.0
+    } else if q < 1.0 {
+        s * (-3.0 + 2.25 * q)
+    } else {
+        -0.75 * s * (2.0 - q).powi(2) / q
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The vector loop gives each factor bit for bit as the scalar one does, on both sides
+    /// of q = 1 and beyond the support, for both shapes.
+    #[test]
+    fn factors_in_one_loop_equal_single_factors_bit_for_bit() {
+        for shape in [KernelShape::WendlandC2, KernelShape::CubicSpline] {
+            let kernel = Kernel::new(shape, 0.013, 2);
+            let lengths: Vec<f64> = (0..1000).map(|k| 3e-5 * k as f64 + 1e-7).collect();
+            let mut factors = lengths.clone();
+            kernel.gradient_factors(&mut factors);
+            for (r, f) in lengths.iter().zip(&factors) {
+                assert_eq!(
+                    f.to_bits(),
+                    kernel.gradient_factor(*r).to_bits(),
+                    "{shape:?} r = {r}"
+                );
+            }
+        }
+    }
 
     /// ∫ W dV = 1 and the derivative matches a finite difference, for both shapes in 2D and 3D.
     #[test]

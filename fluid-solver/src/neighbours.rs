@@ -4,6 +4,7 @@
 //! `indices[offsets[i]..offsets[i + 1]]`, in a deterministic order. Every per-pair array
 //! of the solver (operator weights) uses the same offsets.
 
+use crate::kernel::Kernel;
 use crate::particles::Particles;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -15,6 +16,11 @@ pub struct Neighbours {
     pub offsets: Vec<usize>,
     /// Neighbour particle indices.
     pub indices: Vec<u32>,
+    /// The kernel's F(|x_j − x_i|) = W′/r of every pair, from [`Neighbours::measure`]
+    /// (empty before): the step's operators read it instead of evaluating the kernel again.
+    /// It holds for the positions of that call only.
+    #[serde(skip)]
+    factors: Vec<f64>,
 }
 
 impl Neighbours {
@@ -48,7 +54,7 @@ impl Neighbours {
         if n == 0 {
             return Self {
                 offsets: vec![0],
-                indices: Vec::new(),
+                ..Self::default()
             };
         }
         let grid = CellGrid::build(particles, radius);
@@ -91,7 +97,50 @@ impl Neighbours {
             }
             indices.extend_from_slice(&list);
         }
-        Self { offsets, indices }
+        Self {
+            offsets,
+            indices,
+            ..Self::default()
+        }
+    }
+
+    /// Evaluates the kernel once for every pair at the particles' present positions:
+    /// F(|x_j − x_i|), with the length as [`crate::operators::distance`] gives it and F as
+    /// [`Kernel::gradient_factor`] does (the same operations, so the same bits), for
+    /// [`Neighbours::factors`]. The free-surface detection and the operator weights of a
+    /// step each evaluated F of every pair before.
+    pub fn measure<const D: usize>(&mut self, particles: &Particles<D>, kernel: &Kernel) {
+        const CHUNK: usize = 2048;
+        let n = self.offsets.len().saturating_sub(1);
+        let mut factors = crate::allocator::zeroed(self.pair_count());
+        let mut parts = Vec::with_capacity(n.div_ceil(CHUNK));
+        let mut rest = &mut factors[..];
+        for start in (0..n).step_by(CHUNK) {
+            let rows = start..(start + CHUNK).min(n);
+            let count = self.offsets[rows.end] - self.offsets[rows.start];
+            let (head, tail) = std::mem::take(&mut rest).split_at_mut(count);
+            rest = tail;
+            parts.push((rows, head));
+        }
+        parts.into_par_iter().for_each(|(rows, out)| {
+            let base = self.offsets[rows.start];
+            // The lengths first (into `out`), then F of all of them in one vector loop.
+            for i in rows {
+                let xi = particles.x(i);
+                let range = self.offsets[i] - base..self.offsets[i + 1] - base;
+                for (length, &j) in out[range].iter_mut().zip(self.of(i)) {
+                    *length = crate::operators::distance(&xi, &particles.x(j as usize));
+                }
+            }
+            kernel.gradient_factors(out);
+        });
+        self.factors = factors;
+    }
+
+    /// F of the pairs of particle `i`, from [`Neighbours::measure`] (`None` without it).
+    #[inline]
+    pub fn factors(&self, i: usize) -> Option<&[f64]> {
+        (self.factors.len() == self.indices.len()).then(|| &self.factors[self.range(i)])
     }
 }
 
@@ -192,6 +241,30 @@ mod tests {
     use super::*;
 
     /// The grid search finds exactly the pairs a brute-force search finds.
+    /// The measured factors are those of the kernel at the distance, bit for bit, and a list
+    /// that was not measured has none.
+    #[test]
+    fn measured_factors_equal_the_kernel_at_the_distance() {
+        let points: Vec<([f64; 2], f64)> = (0..400)
+            .map(|k| {
+                let (x, y) = ((k % 20) as f64, (k / 20) as f64);
+                ([0.01 * x + 1e-4 * (y * 0.7).sin(), 0.01 * y], 1e-4)
+            })
+            .collect();
+        let particles = Particles::<2>::from_parts(&points, &[], &[]);
+        let kernel = Kernel::new(crate::kernel::KernelShape::WendlandC2, 0.013, 2);
+        let mut list = Neighbours::build(&particles, kernel.support_radius());
+        assert!(list.factors(0).is_none());
+        list.measure(&particles, &kernel);
+        for i in 0..points.len() {
+            let factors = list.factors(i).expect("measured");
+            for (&j, f) in list.of(i).iter().zip(factors) {
+                let r = crate::operators::distance(&particles.x(i), &particles.x(j as usize));
+                assert_eq!(f.to_bits(), kernel.gradient_factor(r).to_bits());
+            }
+        }
+    }
+
     #[test]
     fn grid_search_matches_brute_force() {
         let mut seed = 7u64;

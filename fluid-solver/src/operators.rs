@@ -410,13 +410,15 @@ fn particle_weights<const D: usize>(
     let h = stencil.kernel.smoothing_length;
     let xi = particles.x(i);
     let neighbours = stencil.neighbours.of(i);
+    // F of each pair, measured once for the step's positions where the list has it.
+    let measured = stencil.neighbours.factors(i);
     let second = conditioning_floor.is_finite();
-    // One pass over the neighbours: offset, weight (one kernel evaluation), and for SPH(2)
-    // the pair's column of the moment matrix M_i = Σ_j w_ij ψ_ij P_ijᵀ.
+    // One pass over the neighbours: offset, weight, and for SPH(2) the pair's column of
+    // the moment matrix M_i = Σ_j w_ij ψ_ij P_ijᵀ.
     let mut m = [[0.0; MAX_UNKNOWNS]; MAX_UNKNOWNS];
     let mut used = 0;
     scratch.clear();
-    for &j in neighbours {
+    for (k, &j) in neighbours.iter().enumerate() {
         let j = j as usize;
         let xj = particles.x(j);
         let r: [f64; D] = std::array::from_fn(|a| xj[a] - xi[a]);
@@ -426,8 +428,14 @@ fn particle_weights<const D: usize>(
             psi: [0.0; MAX_UNKNOWNS],
         };
         if pair(i, j) {
-            let length = r.iter().map(|v| v * v).sum::<f64>().sqrt();
-            entry.w = -particles.volume[j] * stencil.kernel.gradient_factor(length);
+            let factor = match measured {
+                Some(factors) => factors[k],
+                None => {
+                    let length = r.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    stencil.kernel.gradient_factor(length)
+                }
+            };
+            entry.w = -particles.volume[j] * factor;
         }
         if entry.w > 0.0 {
             used += 1;

@@ -115,7 +115,9 @@ impl<const D: usize> FluidSolver<D> {
 
     fn find_neighbours(&mut self) -> Neighbours {
         let timer = self.timing.start();
-        let neighbours = Neighbours::build(&self.particles, self.settings.kernel.support_radius());
+        let mut neighbours =
+            Neighbours::build(&self.particles, self.settings.kernel.support_radius());
+        neighbours.measure(&self.particles, &self.settings.kernel);
         self.timing.stop(Stage::Neighbours, timer);
         neighbours
     }

@@ -120,16 +120,17 @@ impl FreeSurface {
 pub fn position_divergence<const D: usize>(stencil: Stencil<'_, D>, i: usize) -> f64 {
     let particles = stencil.particles;
     let xi = particles.x(i);
-    stencil
-        .neighbours
-        .of(i)
-        .iter()
-        .map(|&j| {
-            let j = j as usize;
-            let r = crate::operators::distance(&xi, &particles.x(j));
-            -particles.volume[j] * stencil.kernel.gradient_factor(r) * r * r
-        })
-        .sum()
+    let term = |j: usize, factor: f64, r: f64| -particles.volume[j] * factor * r * r;
+    let of = stencil.neighbours.of(i).iter().map(|&j| {
+        let j = j as usize;
+        (j, crate::operators::distance(&xi, &particles.x(j)))
+    });
+    match stencil.neighbours.factors(i) {
+        Some(factors) => of.zip(factors).map(|((j, r), &f)| term(j, f, r)).sum(),
+        None => of
+            .map(|(j, r)| term(j, stencil.kernel.gradient_factor(r), r))
+            .sum(),
+    }
 }
 
 /// Whether one of `directions` has no neighbour of `i` within the cone of cos(half-angle)
