@@ -240,7 +240,6 @@ impl<const D: usize> CellGrid<D> {
 mod tests {
     use super::*;
 
-    /// The grid search finds exactly the pairs a brute-force search finds.
     /// The measured factors are those of the kernel at the distance, bit for bit, and a list
     /// that was not measured has none.
     #[test]
@@ -265,6 +264,7 @@ mod tests {
         }
     }
 
+    /// The grid search finds exactly the pairs a brute-force search finds.
     #[test]
     fn grid_search_matches_brute_force() {
         let mut seed = 7u64;
