@@ -57,16 +57,26 @@ impl Kernel {
 
     /// W(r) (1/m^D).
     pub fn value(&self, r: f64) -> f64 {
-        let q = r / self.smoothing_length;
-        if q >= 2.0 {
-            return 0.0;
+        let (h, sigma) = (self.smoothing_length, self.normalisation);
+        match self.shape {
+            KernelShape::WendlandC2 => wendland_value(r / h, sigma),
+            KernelShape::CubicSpline => cubic_value(r / h, sigma),
         }
-        self.normalisation
-            * match self.shape {
-                KernelShape::WendlandC2 => (1.0 - 0.5 * q).powi(4) * (1.0 + 2.0 * q),
-                KernelShape::CubicSpline if q < 1.0 => 1.0 - 1.5 * q * q + 0.75 * q * q * q,
-                KernelShape::CubicSpline => 0.25 * (2.0 - q).powi(3),
-            }
+    }
+
+    /// Replaces every squared length r² in `values` by [`Kernel::value`]`(r)` with r = √r²
+    /// (the same operations as the square root and `value` on each, so the same bits; the
+    /// shape is chosen once for all of them, and the loop runs on the vector units).
+    pub fn values_at_squared(&self, values: &mut [f64]) {
+        let (h, sigma) = (self.smoothing_length, self.normalisation);
+        match self.shape {
+            KernelShape::WendlandC2 => values
+                .iter_mut()
+                .for_each(|v| *v = wendland_value(v.sqrt() / h, sigma)),
+            KernelShape::CubicSpline => values
+                .iter_mut()
+                .for_each(|v| *v = cubic_value(v.sqrt() / h, sigma)),
+        }
     }
 
     /// The number density Σ_j V_j W(|x_i − x_j|) (self included) of a particle inside a full
@@ -116,6 +126,28 @@ impl Kernel {
     }
 }
 
+/// W of the Wendland C2 kernel at q = r/h.
+#[inline(always)]
+fn wendland_value(q: f64, sigma: f64) -> f64 {
+    if q >= 2.0 {
+        0.0
+    } else {
+        sigma * ((1.0 - 0.5 * q).powi(4) * (1.0 + 2.0 * q))
+    }
+}
+
+/// W of the cubic spline at q = r/h.
+#[inline(always)]
+fn cubic_value(q: f64, sigma: f64) -> f64 {
+    if q >= 2.0 {
+        0.0
+    } else if q < 1.0 {
+        sigma * (1.0 - 1.5 * q * q + 0.75 * q * q * q)
+    } else {
+        sigma * (0.25 * (2.0 - q).powi(3))
+    }
+}
+
 /// F of the Wendland C2 kernel at q = r/h, with s = σ/h².
 #[inline(always)]
 fn wendland_factor(q: f64, s: f64) -> f64 {
@@ -157,6 +189,21 @@ mod tests {
                     kernel.gradient_factor(*r).to_bits(),
                     "{shape:?} r = {r}"
                 );
+            }
+        }
+    }
+
+    /// The same for the values at squared lengths.
+    #[test]
+    fn values_in_one_loop_equal_single_values_bit_for_bit() {
+        for shape in [KernelShape::WendlandC2, KernelShape::CubicSpline] {
+            let kernel = Kernel::new(shape, 0.013, 3);
+            let lengths: Vec<f64> = (0..1000).map(|k| 3e-5 * k as f64 + 1e-7).collect();
+            let mut values: Vec<f64> = lengths.iter().map(|r| r * r).collect();
+            kernel.values_at_squared(&mut values);
+            for (r, w) in lengths.iter().zip(&values) {
+                let expected = kernel.value((r * r).sqrt());
+                assert_eq!(w.to_bits(), expected.to_bits(), "{shape:?} r = {r}");
             }
         }
     }

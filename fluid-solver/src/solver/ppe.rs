@@ -11,7 +11,7 @@ use super::frame::StepFrame;
 use super::{FluidSolver, check_finite};
 use crate::error::FluidError;
 use crate::neighbours::Neighbours;
-use crate::operators::{Operators, distance as distance_between};
+use crate::operators::Operators;
 use crate::pressure::{SolveContext, SparseMatrix, distance};
 use crate::stages::{BodyFrame, BodyRow, WallFrame};
 use crate::timing::Stage;
@@ -148,12 +148,15 @@ impl<const D: usize> FluidSolver<D> {
     /// band σ is truncated and next to a body it counts the fictitious particles' own
     /// lattice, so those rows keep ρ/Δt ∇·u* alone. It is the source of the positional
     /// correction of [`FluidSolver::density_correction`], not a term of the velocity PPE.
+    /// `scratch` holds the kernel values of the neighbours (no allocation per particle once
+    /// grown): the squared distances first, then W of all of them in one vector loop.
     fn density_invariance(
         &self,
         neighbours: &Neighbours,
         free_surface: &[bool],
         i: usize,
         dt: f64,
+        scratch: &mut Vec<f64>,
     ) -> f64 {
         let alpha = self.settings.density_relaxation;
         let reference = self.settings.reference_number_density;
@@ -163,15 +166,25 @@ impl<const D: usize> FluidSolver<D> {
         let particles = &self.particles;
         let (nf, start) = (particles.fluid_count, particles.fictitious_start());
         let kernel = &self.settings.kernel;
-        let xi = particles.x(i);
-        let mut sigma = particles.volume[i] * kernel.value(0.0);
-        for &j in neighbours.of(i) {
+        let of = neighbours.of(i);
+        if of.iter().any(|&j| {
             let j = j as usize;
-            if j >= start || (j < nf && free_surface[j]) {
-                return 0.0;
-            }
-            let r = distance_between(&xi, &particles.x(j));
-            sigma += particles.volume[j] * kernel.value(r);
+            j >= start || (j < nf && free_surface[j])
+        }) {
+            return 0.0;
+        }
+        let xi = particles.x(i);
+        scratch.clear();
+        scratch.extend(of.iter().map(|&j| {
+            let xj = particles.x(j as usize);
+            (0..D)
+                .map(|a| (xj[a] - xi[a]) * (xj[a] - xi[a]))
+                .sum::<f64>()
+        }));
+        kernel.values_at_squared(scratch);
+        let mut sigma = particles.volume[i] * kernel.value(0.0);
+        for (&j, w) in of.iter().zip(scratch.iter()) {
+            sigma += particles.volume[j as usize] * w;
         }
         alpha * self.settings.rest_density * (1.0 - sigma / reference) / (dt * dt)
     }
@@ -200,9 +213,9 @@ impl<const D: usize> FluidSolver<D> {
         let mut rhs = vec![0.0; frame.matrix.size()];
         if self.settings.density_relaxation > 0.0 {
             let (neighbours, free) = (&frame.neighbours, &frame.free_surface);
-            rhs[..nf].par_iter_mut().enumerate().for_each(|(i, out)| {
+            (rhs[..nf].par_iter_mut().enumerate()).for_each_init(Vec::new, |scratch, (i, out)| {
                 if !free[i] {
-                    *out = self.density_invariance(neighbours, free, i, dt);
+                    *out = self.density_invariance(neighbours, free, i, dt, scratch);
                 }
             });
         }
