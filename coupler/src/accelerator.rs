@@ -427,18 +427,14 @@ impl Accelerator for IqnIls {
             let w = &mut rest[0];
             copy_into(w, &column.residual);
             let original = dot(w, w).sqrt();
-            // Modified Gram–Schmidt, each subtraction fused with the next coefficient (or,
-            // after the last, the remaining length): one pass over w per kept column.
+            // Modified Gram–Schmidt, each subtraction fused with the next coefficient: one
+            // pass over w per kept column (the last one's dot is not needed).
             let mut c = done.first().map_or(0.0, |q0| dot(q0, w));
-            let mut squared = if done.is_empty() { dot(w, w) } else { 0.0 };
             for (i, qi) in done.iter().enumerate() {
                 coefficients.push(c);
-                match done.get(i + 1) {
-                    Some(next) => c = subtract_then_dot(w, c, qi, Some(next)),
-                    None => squared = subtract_then_dot(w, c, qi, None),
-                }
+                c = subtract_then_dot(w, c, qi, done.get(i + 1).unwrap_or(qi));
             }
-            let length = squared.sqrt();
+            let length = dot(w, w).sqrt();
             if original == 0.0 || length < *filter * original {
                 *filtered += 1;
                 continue;

@@ -36,48 +36,29 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     total(sums)
 }
 
-/// w ← w − c q, then Σ w_i z_i of the new w with z = `against`, or Σ w_i² without it: one
-/// pass where a subtraction followed by [`dot`] takes two, with the same sums as [`dot`]
-/// would give on the new w. All slices have the length of `w`.
-pub fn subtract_then_dot(w: &mut [f64], c: f64, q: &[f64], against: Option<&[f64]>) -> f64 {
+/// w ← w − c q, then Σ w_i z_i of the new w: one pass where a subtraction followed by
+/// [`dot`] takes two, with the same sums as [`dot`] would give on the new w. All slices
+/// have the length of `w`.
+pub fn subtract_then_dot(w: &mut [f64], c: f64, q: &[f64], z: &[f64]) -> f64 {
     let n = w.len();
-    assert!(q.len() == n && against.is_none_or(|z| z.len() == n));
+    assert!(q.len() == n && z.len() == n);
     let body = n - n % LANES;
     let mut sums = [0.0; LANES];
     let (w_body, w_tail) = w.split_at_mut(body);
     let (q_body, q_tail) = q.split_at(body);
-    match against {
-        Some(z) => {
-            let (z_body, z_tail) = z.split_at(body);
-            let chunks = w_body
-                .chunks_exact_mut(LANES)
-                .zip(q_body.chunks_exact(LANES));
-            for ((x, y), v) in chunks.zip(z_body.chunks_exact(LANES)) {
-                for lane in 0..LANES {
-                    x[lane] -= c * y[lane];
-                    sums[lane] += x[lane] * v[lane];
-                }
-            }
-            for (lane, ((x, y), v)) in w_tail.iter_mut().zip(q_tail).zip(z_tail).enumerate() {
-                *x -= c * y;
-                sums[lane] += *x * v;
-            }
+    let (z_body, z_tail) = z.split_at(body);
+    let chunks = w_body
+        .chunks_exact_mut(LANES)
+        .zip(q_body.chunks_exact(LANES));
+    for ((x, y), v) in chunks.zip(z_body.chunks_exact(LANES)) {
+        for lane in 0..LANES {
+            x[lane] -= c * y[lane];
+            sums[lane] += x[lane] * v[lane];
         }
-        None => {
-            for (x, y) in w_body
-                .chunks_exact_mut(LANES)
-                .zip(q_body.chunks_exact(LANES))
-            {
-                for lane in 0..LANES {
-                    x[lane] -= c * y[lane];
-                    sums[lane] += x[lane] * x[lane];
-                }
-            }
-            for (lane, (x, y)) in w_tail.iter_mut().zip(q_tail).enumerate() {
-                *x -= c * y;
-                sums[lane] += *x * *x;
-            }
-        }
+    }
+    for (lane, ((x, y), v)) in w_tail.iter_mut().zip(q_tail).zip(z_tail).enumerate() {
+        *x -= c * y;
+        sums[lane] += *x * v;
     }
     total(sums)
 }
@@ -114,10 +95,8 @@ mod tests {
             let mut two = a.clone();
             two.iter_mut().zip(&b).for_each(|(x, y)| *x -= c * y);
             let mut one = a.clone();
-            assert_eq!(subtract_then_dot(&mut one, c, &b, Some(&z)), dot(&two, &z));
+            assert_eq!(subtract_then_dot(&mut one, c, &b, &z), dot(&two, &z));
             assert_eq!(one, two);
-            let mut one = a.clone();
-            assert_eq!(subtract_then_dot(&mut one, c, &b, None), dot(&two, &two));
         }
     }
 }

@@ -148,6 +148,7 @@ impl<const D: usize> FluidSolver<D> {
     /// band σ is truncated and next to a body it counts the fictitious particles' own
     /// lattice, so those rows keep ρ/Δt ∇·u* alone. It is the source of the positional
     /// correction of [`FluidSolver::density_correction`], not a term of the velocity PPE.
+    ///
     /// `scratch` holds the kernel values of the neighbours (no allocation per particle once
     /// grown): the squared distances first, then W of all of them in one vector loop.
     fn density_invariance(
