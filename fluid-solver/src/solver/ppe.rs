@@ -33,6 +33,14 @@ const ROUNDOFF_SPEED: f64 = 1e-15;
 /// (1.26 %) and energy rise (+0.52 %).
 const CORRECTION_TOLERANCE: f64 = 1e-2;
 
+/// The rms density error |1 − σ_i/σ⁰| (over the rows with a density-invariance source)
+/// that the correction leaves alone. The correction exists for drifts of 1e-3–1e-2 (the
+/// dam break's volume); a liquid at rest carries 1e-8–1e-7 from round-off in its positions
+/// (the benchmark at d = 10 mm: 7e-8), and correcting that cost a PPE solve per step (a
+/// fifth of the step) for displacements of 1e-10 d. Below this error the step skips the
+/// solve; above it the solve may leave the same error's share α per step.
+const SETTLED_DENSITY_ERROR: f64 = 1e-6;
+
 impl<const D: usize> FluidSolver<D> {
     /// The factor 1/d² of the algebraic rows (p = 0, wall extrapolation): it brings them
     /// to the magnitude of the Laplacian rows (≈ 2D/d² on the diagonal), which keeps the
@@ -194,7 +202,8 @@ impl<const D: usize> FluidSolver<D> {
     /// PPE matrix of the step solved once more with the density-invariance term alone as
     /// its source (zero on every other row, walls extrapolating without a head), and every
     /// fluid particle moved by δx_i = −Δt²/ρ ⟨∇p_α⟩_i; the velocities are left alone.
-    /// Returns δx (`fluid × D`), all zero when α = 0 or no row has a source.
+    /// Returns δx (`fluid × D`), all zero when α = 0, no row has a source, or the density
+    /// error is below [`SETTLED_DENSITY_ERROR`] (no solve then).
     ///
     /// The term used to sit in the right-hand side of the velocity PPE (Asai et al.'s
     /// form): it then moves the particles by the same δx in the step, but as a velocity
@@ -220,18 +229,26 @@ impl<const D: usize> FluidSolver<D> {
                 }
             });
         }
-        if rhs.iter().all(|&b| b == 0.0) {
+        let sources = rhs.iter().filter(|&&b| b != 0.0).count();
+        let rho = self.settings.rest_density;
+        // ‖b‖ of an rms density error SETTLED_DENSITY_ERROR over the rows with a source.
+        let settled = self.settings.density_relaxation * rho * SETTLED_DENSITY_ERROR / (dt * dt)
+            * (sources as f64).sqrt();
+        let source_norm = crate::pressure::norm(&rhs);
+        if sources == 0 || source_norm <= settled {
             return Ok(vec![0.0; nf * D]);
         }
         let timer = self.timing.start();
         // The last step's correction is the first guess: the density error drifts slowly.
         let mut correction = std::mem::take(&mut self.last_correction);
         correction.resize(rhs.len(), 0.0);
-        // The round-off floor of `solve_pressure` (a residual below it moves nothing), or
-        // CORRECTION_TOLERANCE of the source, whichever is larger.
-        let roundoff =
-            self.settings.rest_density * ROUNDOFF_SPEED / (dt * dt) * (rhs.len() as f64).sqrt();
-        let floor = roundoff.max(CORRECTION_TOLERANCE * crate::pressure::norm(&rhs));
+        // CORRECTION_TOLERANCE of the source, or the settled error's share α of it (the
+        // density error a skipped correction leaves), or the round-off floor of
+        // `solve_pressure` (a residual below it moves nothing), whichever is largest.
+        let roundoff = rho * ROUNDOFF_SPEED / (dt * dt) * (rhs.len() as f64).sqrt();
+        let floor = (CORRECTION_TOLERANCE * source_norm)
+            .max(settled)
+            .max(roundoff);
         let context = SolveContext {
             step: frame.step,
             iteration: frame.iterations.saturating_sub(1),
@@ -250,7 +267,6 @@ impl<const D: usize> FluidSolver<D> {
             1,
         )?;
         self.timing.stop(Stage::PressureSolve, timer);
-        let rho = self.settings.rest_density;
         self.last_correction = correction;
         let correction = &self.last_correction;
         let operators = &frame.operators;
@@ -534,5 +550,76 @@ fn body_row<const D: usize>(
                 entries.push((f as usize, -omega));
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::setup;
+    use protocol::StepInfo;
+    use protocol::scene::Scene;
+    use std::path::Path;
+
+    /// The dam-break column (40 particles across, the scene's walls four layers thick)
+    /// after its first coupling iteration, the frame taken out of the solver as `accept`
+    /// takes it.
+    fn column() -> (super::FluidSolver<2>, super::StepFrame<2>) {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/dam-break.toml");
+        let scene = Scene::load(&path, &[]).expect("scene");
+        let mut solver = setup::solver::<2>(&scene, None).expect("solver");
+        let info = StepInfo {
+            step: 1,
+            iteration: 0,
+            time: 2.0e-4,
+            dt: 2.0e-4,
+        };
+        solver
+            .iterate(&info, &[], &mut [])
+            .expect("first iteration");
+        let frame = solver.frame.take().expect("the step's frame");
+        (solver, frame)
+    }
+
+    /// The fluid shrunk by `strain` towards the column's centre, then the correction's
+    /// displacements and the sum of their projections on the outward radius.
+    fn corrected(strain: f64) -> (Vec<f64>, f64) {
+        let (mut solver, mut frame) = column();
+        let nf = solver.particles.fluid_count;
+        let centre = [0.05715 / 2.0, 0.05715 / 2.0];
+        for x in solver.particles.position[..2 * nf].chunks_mut(2) {
+            for a in 0..2 {
+                x[a] = centre[a] + (x[a] - centre[a]) * (1.0 - strain);
+            }
+        }
+        let dx = solver.density_correction(&mut frame).expect("correction");
+        let outward = (0..nf)
+            .map(|i| {
+                let x = solver.particles.x(i);
+                (0..2)
+                    .map(|a| dx[2 * i + a] * (x[a] - centre[a]))
+                    .sum::<f64>()
+            })
+            .sum();
+        (dx, outward)
+    }
+
+    #[test]
+    fn a_settled_density_error_is_left_alone_and_a_drift_is_undone() {
+        // On the lattice the interior kernel sums equal σ⁰ to round-off: no correction.
+        let (dx, _) = corrected(0.0);
+        assert!(dx.iter().all(|&d| d == 0.0));
+        // A uniform compression of 1e-7 (a density error of 2e-7) is below the settled
+        // error of 1e-6: left alone.
+        let (dx, _) = corrected(1e-7);
+        assert!(dx.iter().all(|&d| d == 0.0));
+        // One of 1e-3 is corrected: the particles move apart, by about α of the strain
+        // times their distance from the centre (α = 0.01, at most 0.3 d from the centre).
+        let (dx, outward) = corrected(1e-3);
+        let largest = dx.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+        assert!(outward > 0.0, "the correction compresses: {outward:e}");
+        assert!(
+            largest > 1e-9 && largest < 1e-6,
+            "largest displacement {largest:e} m"
+        );
     }
 }

@@ -343,8 +343,9 @@ pub struct Fluid {
     /// lattice value. After the position update the step's PPE matrix is solved again with
     /// this term alone as its source and the particles are moved by −Δt²/ρ ∇p_α, their
     /// velocities untouched. It returns the volume that the divergence-free projection
-    /// loses to drift (a dam break lost 5 % in 0.25 s without it). In [0, 1]; 0 turns it
-    /// off. Default 0.01.
+    /// loses to drift (a dam break lost 5 % in 0.25 s without it). A density error below
+    /// 1e-6 rms (round-off in a liquid at rest) is left alone and costs no solve. In
+    /// [0, 1]; 0 turns it off. Default 0.01.
     #[serde(default = "default_density_relaxation")]
     #[schemars(range(min = 0.0, max = 1.0))]
     pub density_relaxation: f64,
