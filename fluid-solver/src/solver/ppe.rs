@@ -612,8 +612,8 @@ mod tests {
         // error of 1e-6: left alone.
         let (dx, _) = corrected(1e-7);
         assert!(dx.iter().all(|&d| d == 0.0));
-        // One of 1e-3 is corrected: the particles move apart, by about α of the strain
-        // times their distance from the centre (α = 0.01, at most 0.3 d from the centre).
+        // One of 1e-3 is corrected: the particles move apart, each by about α times the
+        // strain times its distance from the centre, at most 0.01 × 1e-3 × 0.04 m = 4e-7 m.
         let (dx, outward) = corrected(1e-3);
         let largest = dx.iter().fold(0.0f64, |m, d| m.max(d.abs()));
         assert!(outward > 0.0, "the correction compresses: {outward:e}");
