@@ -613,12 +613,13 @@ mod tests {
         let (dx, _) = corrected(1e-7);
         assert!(dx.iter().all(|&d| d == 0.0));
         // One of 1e-3 is corrected: the particles move apart, each by about α times the
-        // strain times its distance from the centre, at most 0.01 × 1e-3 × 0.04 m = 4e-7 m.
+        // strain times its distance from the centre, at most 0.01 × 1e-3 × 0.04 m = 4e-7 m
+        // (4.45e-7 m measured); a factor of two either way is the bound.
         let (dx, outward) = corrected(1e-3);
         let largest = dx.iter().fold(0.0f64, |m, d| m.max(d.abs()));
         assert!(outward > 0.0, "the correction compresses: {outward:e}");
         assert!(
-            largest > 1e-9 && largest < 1e-6,
+            largest > 2e-7 && largest < 8e-7,
             "largest displacement {largest:e} m"
         );
     }
