@@ -148,6 +148,8 @@ impl From<&crate::scene::coupling::Timeouts> for Timeouts {
 
 /// Longest stay after a last message, waiting for its readers to leave.
 pub const LINGER: Duration = Duration::from_secs(2);
+/// Opening a run's node and services longer than this is logged (normally milliseconds).
+const SLOW_OPENING: Duration = Duration::from_millis(500);
 /// Interval of the liveness checks during a wait.
 const POLL: Duration = Duration::from_millis(100);
 /// Dead nodes are looked for every this many polls.
@@ -467,6 +469,11 @@ impl Endpoint {
         run_id: &str,
         timeouts: Timeouts,
     ) -> Result<Endpoint, TransportError> {
+        // The start-up timeout counts from here, not from the barrier: opening the run's
+        // services can itself take seconds when a peer was killed while it created them
+        // (a fault-soak trial measured 1-3 s before the barrier), and a peer that never
+        // comes must still be reported within the timeout of this process's start.
+        let started = Instant::now();
         quiet_iceoryx();
         let names = ServiceNames::new(run_id).map_err(|detail| TransportError::Setup {
             what: "run id".into(),
@@ -568,7 +575,16 @@ impl Endpoint {
             version: PROTOCOL_VERSION,
             ignore: |_, _| false,
         };
-        if let Err(e) = endpoint.wait_for_peers() {
+        let opening = started.elapsed();
+        if opening > SLOW_OPENING {
+            tracing::warn!(
+                "opening the services of run `{}` took {:.2} s of the {:.1} s start-up timeout",
+                endpoint.run_id(),
+                opening.as_secs_f64(),
+                timeouts.startup.as_secs_f64()
+            );
+        }
+        if let Err(e) = endpoint.wait_for_peers(started) {
             // A peer that did come learns why the run does not start (instead of seeing this
             // process vanish); one that was already aborted has nothing to learn.
             if !matches!(e, TransportError::Aborted { .. }) {
@@ -604,8 +620,8 @@ impl Endpoint {
 
     /// Start-up barrier: both peers have a publisher on their data service and subscribe to
     /// ours. Without it a message could be published before its reader exists and be lost.
-    fn wait_for_peers(&mut self) -> Result<(), TransportError> {
-        let start = Instant::now();
+    /// The start-up timeout runs from `start`, when [`Endpoint::connect`] began.
+    fn wait_for_peers(&mut self, start: Instant) -> Result<(), TransportError> {
         let mut seen = [false; 2];
         loop {
             let mut missing = Vec::new();

@@ -75,6 +75,8 @@ pub struct Outcome {
     pub status: Option<ExitStatus>,
     /// Seconds from the start of the wait until the exit.
     pub exited_after: f64,
+    /// Seconds from the spawn until the exit (what a process's own start-up timeout counts).
+    pub lived: f64,
     pub log: String,
 }
 
@@ -226,6 +228,7 @@ pub fn wait_all(processes: &mut [Process], timeout: Duration) -> Vec<Outcome> {
                     name: p.name.clone(),
                     status: Some(status),
                     exited_after: start.elapsed().as_secs_f64(),
+                    lived: p.started.elapsed().as_secs_f64(),
                     log: String::new(),
                 });
             }
@@ -242,6 +245,7 @@ pub fn wait_all(processes: &mut [Process], timeout: Duration) -> Vec<Outcome> {
                         name: p.name.clone(),
                         status: None,
                         exited_after: f64::INFINITY,
+                        lived: f64::INFINITY,
                         log: String::new(),
                     });
                 }

@@ -268,10 +268,13 @@ fn a_participant_that_never_starts_is_reported_after_the_startup_timeout() {
     let outcomes = wait_all(&mut processes, Duration::from_secs(15));
     let all = logs(&outcomes);
     for o in &outcomes {
+        // A process counts its start-up timeout from its own start (`lived` counts from the
+        // spawn; `exited_after`, from the wait that begins after both spawns, can be shorter).
         assert!(
-            o.status.is_some() && !o.success() && (2.0..5.0).contains(&o.exited_after),
-            "{} must stop 2–5 s after the start (start-up timeout 2 s)\n{all}",
-            o.name
+            o.status.is_some() && !o.success() && (2.0..5.0).contains(&o.lived),
+            "{} must stop 2–5 s after its start (start-up timeout 2 s), stopped after {:.2} s\n{all}",
+            o.name,
+            o.lived
         );
         assert!(
             o.log.contains("structure") && o.log.contains("did not connect within 2 s"),
