@@ -471,8 +471,10 @@ impl Endpoint {
     ) -> Result<Endpoint, TransportError> {
         // The start-up timeout counts from here, not from the barrier: opening the run's
         // services can itself take seconds when a peer was killed while it created them
-        // (a fault-soak trial measured 1-3 s before the barrier), and a peer that never
-        // comes must still be reported within the timeout of this process's start.
+        // (iceoryx2 waits up to its creation timeout, 1 s, in such an open; in one
+        // fault-soak trial about 3 s passed between the structure's model being built and
+        // the barrier's start), and a peer that never comes must still be reported within
+        // the timeout of this process's start.
         let started = Instant::now();
         quiet_iceoryx();
         let names = ServiceNames::new(run_id).map_err(|detail| TransportError::Setup {
