@@ -104,13 +104,16 @@ class Endpoint:
         self.ports = []
         self.node = None
         self.peers = {}
+        # The start-up timeout counts from here, as in the Rust transport (PROTOCOL.md §2):
+        # opening services whose creator was killed can itself take seconds.
+        started = time.monotonic()
         try:
             self._create()
         except Exception:
             self.close()
             raise
         try:
-            self._wait_for_peers(float(startup_timeout))
+            self._wait_for_peers(float(startup_timeout), started)
         except Failure as e:
             # The peers that did come learn why the run does not start.
             self.abort(e.status, str(e))
@@ -207,8 +210,7 @@ class Endpoint:
                                f"lost participant `{peer.role.label}`: its process is gone")
         return None
 
-    def _wait_for_peers(self, timeout):
-        start = time.monotonic()
+    def _wait_for_peers(self, timeout, start):
         seen = set()
         while True:
             missing = [p.role for p in self.peers.values() if self._publishers(p) < 1]
