@@ -25,6 +25,7 @@ pub mod probes;
 pub mod safety;
 pub mod setup;
 pub mod solver;
+pub mod stability;
 pub mod stages;
 pub mod timing;
 

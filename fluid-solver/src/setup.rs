@@ -54,6 +54,7 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
             threshold: fluid.free_surface_threshold,
             cone_angle: fluid.free_surface_cone_angle,
             up: unit_up(fluid.has(Effect::Gravity), &info.gravity),
+            damping: surface_damping(fluid, info),
         }),
         // The wall normals need the particles: see `solver`.
         walls: fluid.has(Effect::Walls).then(|| Walls {
@@ -76,6 +77,17 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
 }
 
 /// The unit vector against gravity, or none without the gravity effect (or with g = 0).
+/// ν_s = β √(|g| d) d of the free surface's normal viscous stress: β from
+/// `fluid.free_surface_damping`, the speed of a gravity wave one spacing long as its velocity
+/// scale; 0 without gravity.
+fn surface_damping(fluid: &Fluid, info: &protocol::scene::SceneInfo) -> f64 {
+    if !fluid.has(Effect::Gravity) {
+        return 0.0;
+    }
+    let g = info.gravity.iter().map(|v| v * v).sum::<f64>().sqrt();
+    fluid.free_surface_damping * (g * info.spacing).sqrt() * info.spacing
+}
+
 fn unit_up(gravity_on: bool, gravity: &[f64]) -> Vec<f64> {
     let length = gravity.iter().map(|g| g * g).sum::<f64>().sqrt();
     if !gravity_on || length == 0.0 {

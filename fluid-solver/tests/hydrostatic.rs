@@ -202,3 +202,62 @@ fn tank_in_3d_stays_at_rest_for_six_seconds() {
         "bottom pressure {mean:.1} Pa against {expected:.1} Pa"
     );
 }
+
+/// The growth rates of every mode of the small tank of `tests/wave-tank.toml` at rest (200
+/// fluid particles, d = 25 mm, Δt = 2.5e-3 s): the eigenvalues of one step's Jacobian
+/// (`FluidSolver::step_jacobian`), σ = ln|λ|/Δt. Without `fluid.free_surface_damping`
+/// every standing wave grows, the short ones fastest (0.34 /s at ω = 17.2 rad/s measured):
+/// the discrete free surface acts like a negative viscosity, which is what made the 1 m ×
+/// 2 m tank pass 1e-3 m/s after about a minute. With the scene's β = 0.05 every
+/// oscillating mode decays (the slowest, the tank's first mode at ω = 7.2 rad/s, at
+/// −0.0098 /s measured). Modes that do not turn (|ω| < 0.5 rad/s) are the displacements
+/// and vortices a liquid at rest keeps, λ = 1 in pairs of a Jordan block, which the
+/// differences' error of about 1e-12 splits into 1 ± 1e-6 (σ ≈ ±4e-4 /s); they are held
+/// below 2e-3 /s.
+#[test]
+fn every_standing_wave_of_a_resting_tank_decays() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/wave-tank.toml");
+    let rates = |overrides: &[String]| -> (f64, f64, f64) {
+        let scene = Scene::load(&path, overrides).expect("wave tank parses");
+        let mut solver = setup::solver::<2>(&scene, None).expect("solver builds");
+        assert_eq!(solver.particles.fluid_count, 200);
+        let dt = scene.time.step;
+        for _ in 0..2 {
+            solver.step(dt).expect("step succeeds");
+        }
+        let jacobian = solver.step_jacobian(dt).expect("Jacobian");
+        assert_eq!(
+            jacobian.flipped, 0,
+            "a perturbation changed the free surface"
+        );
+        let modes = jacobian.modes().expect("eigenvalues converge");
+        let fastest = modes
+            .iter()
+            .find(|m| m.frequency.abs() > 0.5)
+            .expect("oscillating modes");
+        let still = modes
+            .iter()
+            .filter(|m| m.frequency.abs() <= 0.5)
+            .fold(f64::NEG_INFINITY, |top, m| top.max(m.rate));
+        (fastest.rate, fastest.frequency.abs(), still)
+    };
+    let (damped, at, still) = rates(&[]);
+    println!(
+        "wave tank, β = 0.05: fastest oscillating mode {damped:+.4} /s at {at:.2} rad/s; \
+         modes that do not turn up to {still:+.1e} /s"
+    );
+    assert!(
+        damped < 0.0,
+        "a standing wave grows at {damped:.4} /s ({at:.2} rad/s)"
+    );
+    assert!(
+        still < 2e-3,
+        "a mode that does not turn grows at {still:.2e} /s"
+    );
+    let (undamped, at, _) = rates(&["fluid.free_surface_damping=0.0".to_string()]);
+    println!("wave tank, no damping: fastest oscillating mode {undamped:+.4} /s at {at:.2} rad/s");
+    assert!(
+        undamped > 0.2 && (14.0..20.0).contains(&at),
+        "without damping the short waves grew at 0.34 /s near 17 rad/s; now {undamped:.4} /s at {at:.2} rad/s"
+    );
+}

@@ -109,10 +109,15 @@ impl<const D: usize> FluidSolver<D> {
         let scale = self.row_scale();
         let wall_stage = self.stages.walls.as_ref();
         let gravity_step: [f64; D] = std::array::from_fn(|a| dt * g[a]);
+        let surface_viscosity = (self.stages.free_surface.as_ref()).map_or(0.0, |f| f.damping);
         let mut rhs = vec![0.0; particles.len()];
         let (fluid, rest) = rhs.split_at_mut(nf);
         fluid.par_iter_mut().enumerate().for_each(|(i, out)| {
             if free_surface[i] {
+                if surface_viscosity > 0.0 {
+                    let stretch = normal_stretch(neighbours, operators, nf, predicted, i);
+                    *out = scale * 2.0 * rho * surface_viscosity * stretch;
+                }
                 return;
             }
             let xi = particles.x(i);
@@ -482,6 +487,43 @@ impl<const D: usize> FluidSolver<D> {
 
 /// Re-solves of the first iteration that may release tension (`release_tension`).
 pub(super) const TENSION_PASSES: usize = 3;
+
+/// ∂u_n/∂n = n · ⟨∇u⟩ · n at free-surface particle `i` for the velocities `velocity`
+/// (`nf × D`): its operators' gradient over its fluid neighbours, and the outward normal
+/// n = −c/|c| with c = Σ_j g_ij over them, which points from i towards its neighbours'
+/// centroid (0 where c vanishes). The p = 2 ρ ν_s ∂u_n/∂n of `fluid.free_surface_damping`.
+fn normal_stretch<const D: usize>(
+    neighbours: &Neighbours,
+    operators: &Operators<D>,
+    nf: usize,
+    velocity: &[f64],
+    i: usize,
+) -> f64 {
+    let mut centroid = [0.0; D];
+    for (k, j) in neighbours.pairs(i) {
+        if j < nf {
+            let g = operators.g(k);
+            for a in 0..D {
+                centroid[a] += g[a];
+            }
+        }
+    }
+    let length = centroid.iter().map(|c| c * c).sum::<f64>().sqrt();
+    if length == 0.0 {
+        return 0.0;
+    }
+    let n: [f64; D] = std::array::from_fn(|a| -centroid[a] / length);
+    let normal = |j: usize| (0..D).map(|a| n[a] * velocity[j * D + a]).sum::<f64>();
+    let own = normal(i);
+    let gradient = operators.gradient(
+        neighbours,
+        i,
+        |j| {
+            if j < nf { normal(j) - own } else { 0.0 }
+        },
+    );
+    (0..D).map(|a| n[a] * gradient[a]).sum()
+}
 
 /// A fluid row: p = 0 on the free surface, else the Laplacian over fluid and wall
 /// neighbours (bodies are known terms of the right-hand side).

@@ -41,6 +41,10 @@ pub struct FreeSurface {
     /// fluid neighbour of theirs are dry and do not close a cone of air.
     #[serde(default)]
     pub up: Vec<f64>,
+    /// ν_s (m²/s) of the free surface's normal viscous stress p = 2 ρ ν_s ∂u_n/∂n
+    /// (`fluid.free_surface_damping` β times √(|g| d) d); 0 keeps p = 0.
+    #[serde(default)]
+    pub damping: f64,
 }
 
 /// The cone test runs only on particles whose ∇·r is below this fraction of D.

@@ -320,6 +320,17 @@ pub struct Fluid {
     #[serde(default = "default_free_surface_cone_angle")]
     #[schemars(range(min = 0.0, max = 90.0))]
     pub free_surface_cone_angle: f64,
+    /// `free-surface`: the normal viscous stress of the free surface, p = 2 ρ ν_s ∂u_n/∂n on
+    /// the free-surface particles instead of p = 0, at a grid-scale viscosity ν_s = β √(|g| d) d
+    /// for this β. Without it the discrete free surface acts on its standing waves like a
+    /// negative viscosity (about 2.5e-4 m²/s × k² at d = 25 mm): every wave of a liquid at
+    /// rest grows from round-off, the short ones fastest (0.2–0.4 /s); β = 0.05 damps them all
+    /// (docs/free-surface-stability.md §1, "The step's spectrum"). It damps a long wave too,
+    /// at about ν_s k² (the first mode of a 1 m tank at d = 25 mm at 0.004 /s). In [0, 1];
+    /// 0 (the default) keeps p = 0; needs `gravity` for its velocity scale √(|g| d).
+    #[serde(default)]
+    #[schemars(range(min = 0.0, max = 1.0))]
+    pub free_surface_damping: f64,
     /// How free-surface particles meet walls: `inelastic` (default) or `attached`.
     #[serde(default)]
     pub wall_contact: WallContact,
@@ -472,6 +483,7 @@ impl Default for Fluid {
             pressure_lu_ordering: LuOrdering::default(),
             free_surface_threshold: default_free_surface_threshold(),
             free_surface_cone_angle: default_free_surface_cone_angle(),
+            free_surface_damping: 0.0,
             wall_contact: WallContact::default(),
             wall_separation: default_wall_separation(),
             shifting_coefficient: default_shifting_coefficient(),
@@ -563,6 +575,12 @@ impl Fluid {
             self.free_surface_cone_angle,
             0.0,
             90.0,
+        )?;
+        check.within(
+            "fluid.free_surface_damping",
+            self.free_surface_damping,
+            0.0,
+            1.0,
         )?;
         check.within("fluid.wall_separation", self.wall_separation, 0.0, 3.0)?;
         if self.wall_separation > 0.0 && self.wall_separation < 1.0 {
