@@ -170,7 +170,8 @@ fn assert_at_rest_and_not_growing(per_window: &[f64]) {
 /// carries ρ g ((H − d/2) − d/2) within 1 %, p = 0 sitting on the top layer z = H − d/2.
 /// 6 s, not 2: while the walls above the water closed the cone test over the four corner
 /// particles, the tank was quiet to about 3.5 s and then a mode grew there ×8.9 every half
-/// second (4.7e-3 m/s at 6 s; measured 1.6e-9 m/s in the last half second now,
+/// second (4.7e-3 m/s at 6 s; measured 1.4e-9 m/s in the last half second now, with the
+/// scene's free-surface damping, which keeps the slower surface waves from growing,
 /// docs/free-surface-stability.md §3b).
 #[test]
 fn tank_in_3d_stays_at_rest_for_six_seconds() {
