@@ -12,8 +12,8 @@
 //!
 //! Prints the six fastest-growing modes and writes `OUT.bin` (the Jacobian, f64 little-endian, row-major, 4 nf × 4 nf) and
 //! `OUT.json` (nf, Δt, the positions, the free-surface flags and how many columns changed
-//! a free-surface flag; such a column is not a derivative). `scripts/step-spectrum` reads
-//! them.
+//! a free-surface flag; such a column is not a derivative). `scripts/step-spectrum OUT`
+//! reads them.
 
 use fluid_solver::setup;
 use protocol::scene::Scene;
