@@ -76,7 +76,6 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
     Ok((settings, stages))
 }
 
-/// The unit vector against gravity, or none without the gravity effect (or with g = 0).
 /// ν_s = β √(|g| d) d of the free surface's normal viscous stress: β from
 /// `fluid.free_surface_damping`, the speed of a gravity wave one spacing long as its velocity
 /// scale; 0 without gravity.
@@ -88,6 +87,7 @@ fn surface_damping(fluid: &Fluid, info: &protocol::scene::SceneInfo) -> f64 {
     fluid.free_surface_damping * (g * info.spacing).sqrt() * info.spacing
 }
 
+/// The unit vector against gravity, or none without the gravity effect (or with g = 0).
 fn unit_up(gravity_on: bool, gravity: &[f64]) -> Vec<f64> {
     let length = gravity.iter().map(|g| g * g).sum::<f64>().sqrt();
     if !gravity_on || length == 0.0 {

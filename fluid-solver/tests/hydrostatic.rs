@@ -101,6 +101,14 @@ fn wall_boxes_without_the_walls_effect_are_rejected() {
     let error = Scene::load(&path, &["fluid.smoothing_ratio=3.0".to_string()]).expect_err("range");
     assert_eq!(error.key, "fluid.smoothing_ratio");
     assert!(error.message.contains("[1, 2]"), "{error}");
+    let error = Scene::load(&path, &["fluid.free_surface_damping=2.0".to_string()])
+        .expect_err("damping out of range");
+    assert_eq!(error.key, "fluid.free_surface_damping");
+    assert!(error.message.contains("[0, 1]"), "{error}");
+    let effects = "fluid.effects=[\"gravity\", \"viscosity\", \"walls\"]".to_string();
+    let error = Scene::load(&path, &[effects]).expect_err("damping without a free surface");
+    assert_eq!(error.key, "fluid.free_surface_damping");
+    assert!(error.message.contains("\"free-surface\""), "{error}");
 }
 
 /// Walls above the water, 5 s at d = 25 mm (Δt = 1.25e-3 s, 4 000 steps): the largest fluid

@@ -666,6 +666,15 @@ impl Fluid {
                 "wall boxes need the \"walls\" effect in fluid.effects",
             ));
         }
+        if self.free_surface_damping > 0.0
+            && !(self.has(Effect::FreeSurface) && self.has(Effect::Gravity))
+        {
+            return Err(check.error(
+                "fluid.free_surface_damping",
+                "acts on the free surface and takes its velocity scale from gravity: it needs \
+                 the \"free-surface\" and \"gravity\" effects in fluid.effects (or 0)",
+            ));
+        }
         for (i, body) in self.rigid_bodies.iter().enumerate() {
             let key = format!("fluid.rigid_bodies.{i}");
             check_box(check, &key, &body.min, &body.max, scene)?;
