@@ -3,9 +3,11 @@
 //! surface (docs/free-surface-stability.md §1, "The step's spectrum").
 //!
 //! `cargo run -p fluid-solver --release --example step_jacobian -- OUT [WIDTH] [DEPTH] [SPACING] [DT] [ABOVE] [KEY=VALUE …]`
-//! (defaults 1.0 m, 0.5 m, 0.025 m, 2.5e-3 s, 0.2 m). The tank is `WIDTH × DEPTH` of water on a
-//! floor between walls `ABOVE` taller (0: walls that end at the surface), effects gravity, free surface and walls (override
-//! `fluid.effects` to add others). The state is the fluid's positions then velocities,
+//! (defaults 1.0 m, 0.5 m, 0.025 m, 2.5e-3 s, 0.2 m). The tank is `tests/wave-tank.toml`
+//! resized to `WIDTH × DEPTH` of water on a floor between walls `ABOVE` taller (0: walls
+//! that end at the surface), effects gravity, free surface and walls, no free-surface
+//! damping (the overrides after ABOVE come last: `fluid.effects=…`,
+//! `fluid.free_surface_damping=0.05`). The state is the fluid's positions then velocities,
 //! `[x (nf × 2), u (nf × 2)]`; column k of the Jacobian is
 //! (step(s + ε e_k) − step(s − ε e_k)) / 2ε (`FluidSolver::step_jacobian`) about the state
 //! after two steps from the lattice at rest.
@@ -20,39 +22,6 @@ use protocol::scene::Scene;
 use std::io::Write;
 use std::path::Path;
 
-const TEMPLATE: &str = r#"
-[scene]
-name = "step-jacobian"
-dimension = 2
-spacing = {SPACING}
-gravity = [0.0, -9.81]
-[time]
-step = {DT}
-end = 1.0
-[fluid]
-density = 1000.0
-viscosity = 1.0e-3
-smoothing_ratio = 1.3
-effects = ["gravity", "free-surface", "walls"]
-pressure_tolerance = 1.0e-13
-pressure_max_iterations = 400
-pressure_lu_single_precision = false
-[[fluid.blocks]]
-min = [0.0, 0.0]
-max = [{WIDTH}, {DEPTH}]
-[[fluid.walls]]
-min = [-{WALL}, -{WALL}]
-max = [{WIDE}, 0.0]
-[[fluid.walls]]
-min = [-{WALL}, 0.0]
-max = [0.0, {TOP}]
-[[fluid.walls]]
-min = [{WIDTH}, 0.0]
-max = [{WIDE}, {TOP}]
-[output]
-fields_every = 0
-"#;
-
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
     let out = args
@@ -64,17 +33,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (width, depth) = (number(2, 1.0)?, number(3, 0.5)?);
     let (spacing, dt) = (number(4, 0.025)?, number(5, 2.5e-3)?);
     let above = number(6, 0.2)?;
-    let wall = 4.0 * spacing;
-    let text = TEMPLATE
-        .replace("{SPACING}", &spacing.to_string())
-        .replace("{DT}", &dt.to_string())
-        .replace("{WIDTH}", &width.to_string())
-        .replace("{DEPTH}", &depth.to_string())
-        .replace("{WIDE}", &(width + wall).to_string())
-        .replace("{WALL}", &wall.to_string())
-        .replace("{TOP}", &(depth + above).to_string());
-    let overrides: Vec<String> = args.iter().skip(7).cloned().collect();
-    let scene = Scene::parse(&text, Path::new("step-jacobian.toml"), &overrides)?;
+    // tests/wave-tank.toml resized: four wall layers, walls `above` over the water, the
+    // effects without viscosity and free-surface damping.
+    let (wall, top) = (4.0 * spacing, depth + above);
+    let mut overrides = vec![
+        format!("scene.spacing={spacing}"),
+        format!("time.step={dt}"),
+        "fluid.effects=[\"gravity\", \"free-surface\", \"walls\"]".to_string(),
+        "fluid.free_surface_damping=0.0".to_string(),
+        format!("fluid.blocks.0.max=[{width}, {depth}]"),
+        format!("fluid.walls.0.min=[{}, {}]", -wall, -wall),
+        format!("fluid.walls.0.max=[{}, 0.0]", width + wall),
+        format!("fluid.walls.1.min=[{}, 0.0]", -wall),
+        format!("fluid.walls.1.max=[0.0, {top}]"),
+        format!("fluid.walls.2.min=[{width}, 0.0]"),
+        format!("fluid.walls.2.max=[{}, {top}]", width + wall),
+    ];
+    overrides.extend(args.iter().skip(7).cloned());
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/wave-tank.toml");
+    let scene = Scene::load(&path, &overrides)?;
     let mut solver = setup::solver::<2>(&scene, None)?;
     let nf = solver.particles.fluid_count;
     for _ in 0..2 {
@@ -90,7 +67,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         started.elapsed().as_secs_f64()
     );
     let base = &solver.particles;
-    let base_free = &solver.free_surface[..nf];
     if let Some(modes) = jacobian.modes() {
         println!("fastest growth (1/s) and frequency (rad/s):");
         for mode in modes.iter().take(6) {
@@ -109,7 +85,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "width": width,
         "depth": depth,
         "position": base.position[..2 * nf],
-        "free_surface": base_free,
+        "free_surface": jacobian.free_surface,
         "columns_that_changed_a_free_surface_flag": flipped,
     });
     std::fs::write(format!("{out}.json"), serde_json::to_string(&meta)?)?;

@@ -78,11 +78,8 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
 
 /// ν_s = β √(|g| d) d of the free surface's normal viscous stress: β from
 /// `fluid.free_surface_damping`, the speed of a gravity wave one spacing long as its velocity
-/// scale; 0 without gravity.
+/// scale (the scene check refuses β > 0 without the gravity effect).
 fn surface_damping(fluid: &Fluid, info: &protocol::scene::SceneInfo) -> f64 {
-    if !fluid.has(Effect::Gravity) {
-        return 0.0;
-    }
     let g = info.gravity.iter().map(|v| v * v).sum::<f64>().sqrt();
     fluid.free_surface_damping * (g * info.spacing).sqrt() * info.spacing
 }

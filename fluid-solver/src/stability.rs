@@ -13,13 +13,16 @@ use crate::error::FluidError;
 use crate::particles::Particles;
 use crate::solver::FluidSolver;
 
-/// Perturbation of a position (m) for the central differences: far above the solve's
-/// error (1e-13 relative) and far below a spacing.
+/// A solver's first guesses: its recent PPE solutions and its last correction pressure.
+type Guesses = (std::collections::VecDeque<Vec<f64>>, Vec<f64>);
+
+/// Perturbation of a position (m) for the central differences: far below a spacing, and
+/// its pressure (ρ g · 1e-7 m ≈ 1e-3 Pa) far above the solve's error.
 const POSITION_STEP: f64 = 1e-7;
 /// Perturbation of a velocity (m/s).
 const VELOCITY_STEP: f64 = 1e-5;
-/// The PPE tolerance the differences need: the default 1e-9 of a hydrostatic pressure is
-/// the size of the pressure a displacement of 1e-7 m makes.
+/// The PPE tolerance the differences need: the default 1e-9 of a 2e4 Pa hydrostatic
+/// pressure, 2e-5 Pa, is 2 % of the 1e-3 Pa that a displacement of 1e-7 m makes.
 const TOLERANCE: f64 = 1e-13;
 
 /// The Jacobian of one step with respect to the fluid's state `[x (nf × D), u (nf × D)]`.
@@ -34,6 +37,8 @@ pub struct StepJacobian {
     /// Columns whose perturbations changed some particle's free-surface flag: there the
     /// step is not differentiable and the column is no derivative.
     pub flipped: usize,
+    /// The fluid particles' free-surface flags that a step detects at the state.
+    pub free_surface: Vec<bool>,
 }
 
 /// One eigenvalue of a step's Jacobian.
@@ -47,26 +52,36 @@ pub struct Mode {
 
 impl<const D: usize> FluidSolver<D> {
     /// The Jacobian of one fluid-only step of `dt` about the current state, by central
-    /// differences of [`FluidSolver::step`] (2 × 2 D nf steps). The PPE is solved to 1e-13
-    /// with double-precision factors for it; the solver is left with its state and
-    /// settings as they were.
+    /// differences of [`FluidSolver::step`] (4 D nf + 1 steps, every one from the same
+    /// particles and first guesses). The PPE is solved to 1e-13 with double-precision
+    /// factors for it. The solver is left with its particles, time, flags, first guesses and
+    /// settings as they were; its timers count the steps, and its lagged preconditioner
+    /// is the last one they built.
     pub fn step_jacobian(&mut self, dt: f64) -> Result<StepJacobian, FluidError> {
         let base = self.particles.clone();
         let (time, step) = (self.time, self.step);
         let (free, settings) = (self.free_surface.clone(), self.settings.clone());
+        let guesses = (self.recent_solutions.clone(), self.last_correction.clone());
         self.settings.pressure_tolerance = TOLERANCE;
         self.settings.pressure_lu_single_precision = false;
         self.settings.pressure_max_iterations = self.settings.pressure_max_iterations.max(400);
-        let result = self.differences(&base, dt);
+        let result = self.differences(&base, &guesses, dt);
         self.particles = base;
+        (self.recent_solutions, self.last_correction) = guesses;
         (self.time, self.step) = (time, step);
         self.free_surface = free;
         self.settings = settings;
         result
     }
 
-    /// The central differences of [`FluidSolver::step_jacobian`] about `base`.
-    fn differences(&mut self, base: &Particles<D>, dt: f64) -> Result<StepJacobian, FluidError> {
+    /// The central differences of [`FluidSolver::step_jacobian`] about `base`, every step
+    /// from the first guesses `guesses`.
+    fn differences(
+        &mut self,
+        base: &Particles<D>,
+        guesses: &Guesses,
+        dt: f64,
+    ) -> Result<StepJacobian, FluidError> {
         let nf = base.fluid_count;
         let half = D * nf;
         let size = 2 * half;
@@ -86,6 +101,7 @@ impl<const D: usize> FluidSolver<D> {
             for sign in [1.0, -1.0] {
                 self.particles = base.clone();
                 (self.time, self.step) = (time, step);
+                (self.recent_solutions, self.last_correction) = guesses.clone();
                 if k < half {
                     self.particles.position[k] += sign * epsilon;
                 } else {
@@ -108,6 +124,7 @@ impl<const D: usize> FluidSolver<D> {
             values,
             dt,
             flipped,
+            free_surface: reference,
         })
     }
 }

@@ -219,10 +219,11 @@ fn tank_in_3d_stays_at_rest_for_six_seconds() {
 /// the discrete free surface acts like a negative viscosity, which is what made the 1 m ×
 /// 2 m tank pass 1e-3 m/s after about a minute. With the scene's β = 0.05 every
 /// oscillating mode decays (the slowest, the tank's first mode at ω = 7.2 rad/s, at
-/// −0.0098 /s measured). Modes that do not turn (|ω| < 0.5 rad/s) are the displacements
+/// −0.0100 /s measured). Modes that do not turn (|ω| < 0.5 rad/s) are the displacements
 /// and vortices a liquid at rest keeps, λ = 1 in pairs of a Jordan block, which the
-/// differences' error of about 1e-12 splits into 1 ± 1e-6 (σ ≈ ±4e-4 /s); they are held
-/// below 2e-3 /s.
+/// differences' error splits into 1 ± √(error) (σ up to +2.6e-5 /s measured, on one
+/// thread and on two; +4e-4 /s when the perturbed steps did not share their first
+/// guesses); they are held below 2e-4 /s, an e-folding time of over an hour.
 #[test]
 fn every_standing_wave_of_a_resting_tank_decays() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/wave-tank.toml");
@@ -260,7 +261,7 @@ fn every_standing_wave_of_a_resting_tank_decays() {
         "a standing wave grows at {damped:.4} /s ({at:.2} rad/s)"
     );
     assert!(
-        still < 2e-3,
+        still < 2e-4,
         "a mode that does not turn grows at {still:.2e} /s"
     );
     let (undamped, at, _) = rates(&["fluid.free_surface_damping=0.0".to_string()]);

@@ -125,11 +125,11 @@ pub struct FluidSolver<const D: usize> {
     previous_solver: Option<PreparedSolver>,
     /// The last `settings.pressure_recycled_solutions` PPE solutions, oldest first (kept in
     /// checkpoints: they seed the next step's first guesses).
-    recent_solutions: std::collections::VecDeque<Vec<f64>>,
+    pub(crate) recent_solutions: std::collections::VecDeque<Vec<f64>>,
     /// The last step's density-invariance correction pressure (kept in checkpoints: it is
     /// the first guess of the next step's correction solve).
     #[serde(default)]
-    last_correction: Vec<f64>,
+    pub(crate) last_correction: Vec<f64>,
 }
 
 impl<const D: usize> FluidSolver<D> {

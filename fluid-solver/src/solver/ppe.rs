@@ -499,15 +499,7 @@ fn normal_stretch<const D: usize>(
     velocity: &[f64],
     i: usize,
 ) -> f64 {
-    let mut centroid = [0.0; D];
-    for (k, j) in neighbours.pairs(i) {
-        if j < nf {
-            let g = operators.g(k);
-            for a in 0..D {
-                centroid[a] += g[a];
-            }
-        }
-    }
+    let centroid = operators.gradient(neighbours, i, |j| if j < nf { 1.0 } else { 0.0 });
     let length = centroid.iter().map(|c| c * c).sum::<f64>().sqrt();
     if length == 0.0 {
         return 0.0;
