@@ -331,33 +331,40 @@ fn dam_break_3d_sets(across: u32, end: f64) -> Vec<String> {
     ]
 }
 
-/// Sloshing, d = 20 mm (50 × 25 particles): the first standing wave of a tank L = 1 m long,
-/// H = 0.5 m deep, released from a cosine of amplitude 0.02 m, over 6.5 periods. The period
-/// of the liquid's centre of mass within 2 % of ω² = g k tanh(k H) (k = π/L), its swing in
-/// no period above the first one's by more than 2 %, and the energy never above its initial
-/// value by more than 5 % of the wave's energy ρ g A² L / 4. (Issue #10 asks for 10
-/// periods. An event at the left contact line starts at t ≈ 7.6 s, 6.4 periods (a particle
-/// below the wall's contact-line particle is pulled into the wall when that one drifts
-/// off), and feeds energy into the wave from about 8.2 s, docs/free-surface-stability.md
-/// §3. This test ran 7 periods (8.27 s) until a rounding-level change of the SPH(2) weights
-/// moved the energy rise to before that time: 0.571 J against 0.011 J at 8.27 s.)
-#[test]
-fn sloshing_period_follows_linear_theory() {
-    let periods = 6.5;
+/// One run of `scenes/sloshing.toml` (L = 1 m, H = 0.5 m, d = 20 mm) released from a cosine
+/// of amplitude `amplitude` (m), to `periods` periods of linear theory, measured on the
+/// liquid's centre of mass: its period, its swing (peak to peak) in each full period, and
+/// the largest kinetic energy in each of them (the wave's energy, at the instants the
+/// surface is flat).
+struct Sloshing {
+    /// Linear theory's period 2π/√(g k tanh kH), k = π/L (s).
+    theory: f64,
+    /// The mean period between upward crossings of the centre of mass's mean (s).
+    period: f64,
+    swings: Vec<f64>,
+    kinetic_peaks: Vec<f64>,
+    /// The largest rise of kinetic + potential energy above its initial value (J).
+    energy_rise: f64,
+}
+
+fn sloshing(tag: &str, amplitude: f64, periods: f64) -> Sloshing {
     let k = std::f64::consts::PI;
     let depth: f64 = 0.5;
-    let period = std::f64::consts::TAU / (GRAVITY * k * (k * depth).tanh()).sqrt();
+    let theory = std::f64::consts::TAU / (GRAVITY * k * (k * depth).tanh()).sqrt();
     let rows = standalone(
-        "sloshing",
+        tag,
         "sloshing.toml",
         &[
             "scene.spacing=0.02",
             "time.step=2.5e-3",
-            &format!("time.end={}", periods * period),
+            &format!("time.end={}", periods * theory),
+            &format!("fluid.blocks.0.wave={{ amplitude = {amplitude}, length = 2.0 }}"),
         ],
     );
     let time = column(&rows, "time");
     let center = column(&rows, "center_x");
+    let kinetic = column(&rows, "kinetic_energy");
+    let potential = column(&rows, "potential_energy");
     let mean = center.iter().sum::<f64>() / center.len() as f64;
     // Upward zero crossings of the centre of mass about its mean.
     let crossings: Vec<f64> = (1..time.len())
@@ -367,53 +374,116 @@ fn sloshing_period_follows_linear_theory() {
             time[i - 1] + s * (time[i] - time[i - 1])
         })
         .collect();
+    let full = periods.floor() as usize;
     assert!(
-        crossings.len() >= 6,
-        "only {} upward crossings",
+        crossings.len() > full,
+        "{tag}: only {} upward crossings in {periods} periods",
         crossings.len()
     );
-    let measured = (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64;
-    let error = (measured - period) / period;
-    println!(
-        "sloshing: period {measured:.4} s against {period:.4} s ({:+.2} %)",
-        100.0 * error
-    );
-    assert!(
-        error.abs() < 0.02,
-        "period off linear theory by {:.2} %",
-        100.0 * error
-    );
-    // Swing of the centre of mass in each period: never above the first one's.
-    let swings: Vec<f64> = crossings
-        .windows(2)
-        .map(|w| {
-            let inside = (0..time.len()).filter(|&i| time[i] >= w[0] && time[i] < w[1]);
-            let (lo, hi) = inside.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), i| {
+    let period = (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64;
+    let (mut swings, mut kinetic_peaks) = (Vec::new(), Vec::new());
+    for w in crossings.windows(2) {
+        let inside: Vec<usize> = (0..time.len())
+            .filter(|&i| time[i] >= w[0] && time[i] < w[1])
+            .collect();
+        let (lo, hi) = inside
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &i| {
                 (lo.min(center[i]), hi.max(center[i]))
             });
-            hi - lo
-        })
-        .collect();
-    println!("sloshing: swing per period {swings:.4?} m");
-    for (n, swing) in swings.iter().enumerate().skip(1) {
-        assert!(
-            *swing <= swings[0] * 1.02,
-            "period {}: swing {swing:.3e} m above the first {:.3e} m",
-            n + 1,
-            swings[0]
-        );
+        swings.push(hi - lo);
+        kinetic_peaks.push(inside.iter().map(|&i| kinetic[i]).fold(0.0, f64::max));
     }
-    let kinetic = column(&rows, "kinetic_energy");
-    let potential = column(&rows, "potential_energy");
     let initial = kinetic[0] + potential[0];
-    let wave_energy = 0.25 * 1000.0 * GRAVITY * 0.02f64.powi(2) * 1.0;
-    let rise = kinetic
+    let energy_rise = kinetic
         .iter()
         .zip(&potential)
         .map(|(k, p)| k + p - initial)
         .fold(f64::NEG_INFINITY, f64::max);
-    println!("sloshing: largest energy rise {rise:.3e} J (wave energy {wave_energy:.3} J)");
-    assert!(rise < 0.05 * wave_energy, "energy rose by {rise:.3e} J");
+    println!(
+        "{tag}: period {period:.4} s against {theory:.4} s ({:+.2} %)",
+        100.0 * (period - theory) / theory
+    );
+    println!("{tag}: swing per period {swings:.5?} m");
+    println!("{tag}: largest kinetic energy per period {kinetic_peaks:.5?} J");
+    println!("{tag}: largest energy rise {energy_rise:.3e} J");
+    Sloshing {
+        theory,
+        period,
+        swings,
+        kinetic_peaks,
+        energy_rise,
+    }
+}
+
+impl Sloshing {
+    /// The period within 2 % of linear theory, and in no period a swing above the first
+    /// one's by more than `growth` (a fraction).
+    fn check(&self, tag: &str, growth: f64) {
+        let error = (self.period - self.theory) / self.theory;
+        assert!(
+            error.abs() < 0.02,
+            "{tag}: period off linear theory by {:.2} %",
+            100.0 * error
+        );
+        for (n, swing) in self.swings.iter().enumerate().skip(1) {
+            assert!(
+                *swing <= self.swings[0] * (1.0 + growth),
+                "{tag}: period {}: swing {swing:.3e} m above the first {:.3e} m",
+                n + 1,
+                self.swings[0]
+            );
+        }
+    }
+}
+
+/// Sloshing, d = 20 mm (50 × 25 particles), released from a cosine of amplitude 0.02 m
+/// (kA = 0.063, the wave one spacing high), over 6.5 periods: the period within 2 % of
+/// ω² = g k tanh(k H), the swing in no period above the first one's by more than 2 %, and
+/// the energy never above its initial value by more than 5 % of the wave's energy
+/// ρ g A² L / 4. (An event at the left contact line starts at t ≈ 7.6 s, 6.4 periods: the
+/// particle below the wall's contact-line particle, which has crept off the wall period
+/// after period, becomes free and is thrown at the wall, and energy flows into the wave
+/// from about 8.2 s, docs/free-surface-stability.md §3. This test ran 7 periods (8.27 s)
+/// until a rounding-level change of the SPH(2) weights moved the energy rise to before that
+/// time: 0.571 J against 0.011 J at 8.27 s.)
+#[test]
+fn sloshing_period_follows_linear_theory() {
+    let amplitude = 0.02;
+    let run = sloshing("sloshing", amplitude, 6.5);
+    run.check("sloshing", 0.02);
+    let wave_energy = 0.25 * 1000.0 * GRAVITY * amplitude * amplitude * 1.0;
+    assert!(
+        run.energy_rise < 0.05 * wave_energy,
+        "energy rose by {:.3e} J (wave energy {wave_energy:.3} J)",
+        run.energy_rise
+    );
+}
+
+/// Issue #10's ten periods, for a small wave: amplitude 5 mm (kA = 0.016, a quarter of the
+/// spacing), d = 20 mm. The period within 2 % of linear theory (+1.49 % measured), the
+/// swing in no period above the first one's by more than 1 % (0.00427 m, then 0.00424–
+/// 0.00426 m), and the wave's energy — the largest kinetic energy of each period, 0.0637 J
+/// in the first against ρ g A² L / 4 = 0.0613 J — never above the first period's by more
+/// than 2 % (0.0630–0.0637 J). The total energy is not bounded here: the mean potential
+/// energy rises by 0.2 J over the run (the centre of mass by 4e-5 m) while the wave keeps
+/// its energy, a settling of the lattice of the size the 0.02 m wave shows too, there
+/// downwards (−0.2 to −0.3 J); at d = 10 mm it is 0.02 J. Waves higher than about half a
+/// spacing make the wall column creep until the contact-line event
+/// (docs/free-surface-stability.md §3).
+#[test]
+fn small_sloshing_wave_keeps_its_amplitude_for_ten_periods() {
+    let run = sloshing("sloshing-small", 0.005, 10.5);
+    assert!(run.swings.len() >= 10, "{} full periods", run.swings.len());
+    run.check("small sloshing wave", 0.01);
+    let first = run.kinetic_peaks[0];
+    for (n, peak) in run.kinetic_peaks.iter().enumerate().skip(1) {
+        assert!(
+            *peak <= first * 1.02,
+            "period {}: wave energy {peak:.4e} J above the first period's {first:.4e} J",
+            n + 1
+        );
+    }
 }
 
 /// The collapsing column of scenes/collapsing-column.toml (d = 4 mm, 2 701 fluid particles)
