@@ -465,7 +465,11 @@ fn sloshing_period_follows_linear_theory() {
 /// swing in no period above the first one's by more than 1 % (0.00427 m, then 0.00424–
 /// 0.00426 m), and the wave's energy — the largest kinetic energy of each period, 0.0637 J
 /// in the first against ρ g A² L / 4 = 0.0613 J — never above the first period's by more
-/// than 2 % (0.0630–0.0637 J). The total energy is not bounded here: the mean potential
+/// than 2 %, the square of the swing's 1 % (0.0630–0.0637 J). Run on once to 48 s, the same
+/// case keeps its swing within 0.00424–0.00427 m for 12 periods, then the swing grows
+/// (0.00433 and 0.00440 m in periods 14 and 15) and the wall column's event follows in
+/// periods 17–18; the advective limit stops the run at 24.5 s. So the margin beyond the ten
+/// periods asked is two periods. The total energy is not bounded here: the mean potential
 /// energy rises by 0.2 J over the run (the centre of mass by 4e-5 m) while the wave keeps
 /// its energy, a settling of the lattice of the size the 0.02 m wave shows too, there
 /// downwards (−0.2 to −0.3 J); at d = 10 mm it is 0.02 J. Waves higher than about half a
