@@ -39,6 +39,7 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
         pressure_lu_ordering: fluid.pressure_lu_ordering,
         courant: scene.time.courant,
         density_relaxation: fluid.density_relaxation,
+        wall_density_relaxation: Some(fluid.wall_alpha()),
         pressure_peak_limit: fluid.pressure_peak_limit,
         pressure_peak_pairs: fluid.pressure_peak_pairs,
         reference_number_density: kernel.lattice_sum(info.spacing, info.dimension),

@@ -195,13 +195,15 @@ fn check_dam_break(
 }
 
 /// Dam break, square column, 40 particles across: the front against Martin & Moyce (worst
-/// 9.2 % measured, at T = 2.87), the volume within 2 % to T = 3 (1.20 % measured), the
-/// energy within issue #10's 1 % of its initial value to T = 3 (+0.52 % measured; before the pressure-peak cap tip events after
+/// 8.8 % measured, at T = 2.87), the volume within issue #10's 1 % to T = 3 (0.71 %
+/// measured; 0.55–0.71 % at Δt = 1.98–2.02e-4 s, and 1.19–1.29 % before the wall rows'
+/// own density relaxation, docs/free-surface-stability.md §2 "The floor layer"), the
+/// energy within the issue's 1 % of its initial value to T = 3 (+0.65 % measured; before the pressure-peak cap tip events after
 /// T = 2.5 raised it to +1.15 %, and in two of five runs at Δt = 1.98–2.02e-4 s by 5–87 %).
 #[test]
 fn dam_break_front_follows_martin_and_moyce() {
     let (surge, rows) = dam_break(40);
-    check_dam_break(40, &surge, &rows, 0.02, 0.01);
+    check_dam_break(40, &surge, &rows, 0.01, 0.01);
 }
 
 /// The same dam break with the multigrid pressure preconditioner, to T = 1.5: a flow whose
@@ -242,13 +244,16 @@ fn dam_break_with_the_multigrid_preconditioner_follows_martin_and_moyce() {
 /// +0.21 % and front 8.2 % off Martin & Moyce in one run, +211 % (an event before T = 2.5)
 /// and 9.4 % in another; with `fluid.pressure_peak_pairs` +0.21 % and 11.8 % at T = 2.87,
 /// within 1.6 % of 40 across (docs/free-surface-stability.md §2, "Peaks of two particles").
+/// With the wall rows' density relaxation (§2, "The floor layer") 80 across stopped on a
+/// tip event at T = 2.35 (and at T = 2.12 and 3.02 with the wall α at 0.01 and 0.03); with
+/// `collisions` it ran to the end, volume 0.27 %, energy +0.25 %, but 14.7 % ahead at T = 2.87.
 #[test]
 #[ignore = "full resolution, ~20 min"]
 fn dam_break_converges_between_40_and_80_across() {
     let (coarse, coarse_rows) = dam_break(40);
     let (fine, fine_rows) = dam_break(80);
-    check_dam_break(40, &coarse, &coarse_rows, 0.02, 0.015);
-    check_dam_break(80, &fine, &fine_rows, 0.02, 0.015);
+    check_dam_break(40, &coarse, &coarse_rows, 0.01, 0.015);
+    check_dam_break(80, &fine, &fine_rows, 0.01, 0.015);
     for &(t, _) in MARTIN_MOYCE.iter().filter(|p| (0.8..=3.0).contains(&p.0)) {
         let a = interpolate(&coarse.time, &coarse.front, t - fine.shift);
         let b = interpolate(&fine.time, &fine.front, t - fine.shift);

@@ -78,6 +78,10 @@ pub struct Settings {
     /// α of the PPE's density-invariance term (`fluid.density_relaxation`).
     #[serde(default)]
     pub density_relaxation: f64,
+    /// α on the rows with wall neighbours (`fluid.wall_density_relaxation`); `None` in
+    /// checkpoints written before it, which then resume with `density_relaxation` there.
+    #[serde(default)]
+    pub wall_density_relaxation: Option<f64>,
     /// σ⁰, the lattice number density the density-invariance term restores.
     #[serde(default)]
     pub reference_number_density: f64,

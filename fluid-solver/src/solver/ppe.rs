@@ -157,13 +157,16 @@ impl<const D: usize> FluidSolver<D> {
     /// σ⁰ its lattice value. The projection makes u divergence-free but the positions
     /// integrated from it drift; particles crowd or spread, and the liquid's volume,
     /// counted by its particles, goes with it. The term pushes crowded particles apart and
-    /// draws spread ones together, a fraction α of the error per step. In the free-surface
+    /// draws spread ones together, a fraction α of the error per step; on rows with wall
+    /// neighbours the fraction is `wall_density_relaxation`, since the layer next to a wall
+    /// is driven into it faster than the bulk crowds. In the free-surface
     /// band σ is truncated and next to a body it counts the fictitious particles' own
     /// lattice, so those rows keep ρ/Δt ∇·u* alone. It is the source of the positional
     /// correction of [`FluidSolver::density_correction`], not a term of the velocity PPE.
     ///
     /// `scratch` holds the kernel values of the neighbours (no allocation per particle once
     /// grown): the squared distances first, then W of all of them in one vector loop.
+    /// Returns the source and the row's α (both 0 on rows without a source).
     fn density_invariance(
         &self,
         neighbours: &Neighbours,
@@ -171,11 +174,10 @@ impl<const D: usize> FluidSolver<D> {
         i: usize,
         dt: f64,
         scratch: &mut Vec<f64>,
-    ) -> f64 {
-        let alpha = self.settings.density_relaxation;
+    ) -> (f64, f64) {
         let reference = self.settings.reference_number_density;
-        if alpha == 0.0 || reference <= 0.0 {
-            return 0.0;
+        if reference <= 0.0 {
+            return (0.0, 0.0);
         }
         let particles = &self.particles;
         let (nf, start) = (particles.fluid_count, particles.fictitious_start());
@@ -185,7 +187,14 @@ impl<const D: usize> FluidSolver<D> {
             let j = j as usize;
             j >= start || (j < nf && free_surface[j])
         }) {
-            return 0.0;
+            return (0.0, 0.0);
+        }
+        let alpha = match self.settings.wall_density_relaxation {
+            Some(wall) if of.iter().any(|&j| j as usize >= nf) => wall,
+            _ => self.settings.density_relaxation,
+        };
+        if alpha == 0.0 {
+            return (0.0, 0.0);
         }
         let xi = particles.x(i);
         scratch.clear();
@@ -200,7 +209,8 @@ impl<const D: usize> FluidSolver<D> {
         for (&j, w) in of.iter().zip(scratch.iter()) {
             sigma += particles.volume[j as usize] * w;
         }
-        alpha * self.settings.rest_density * (1.0 - sigma / reference) / (dt * dt)
+        let source = alpha * self.settings.rest_density * (1.0 - sigma / reference) / (dt * dt);
+        (source, alpha)
     }
 
     /// The density-invariance correction of the positions after the position update: the
@@ -226,19 +236,30 @@ impl<const D: usize> FluidSolver<D> {
         let start = self.particles.fictitious_start();
         let dt = frame.dt;
         let mut rhs = vec![0.0; frame.matrix.size()];
-        if self.settings.density_relaxation > 0.0 {
+        // Each row's α (0 where it has no source).
+        let mut alphas = vec![0.0; nf];
+        let wall_alpha = self.settings.wall_density_relaxation.unwrap_or(0.0);
+        if self.settings.density_relaxation > 0.0 || wall_alpha > 0.0 {
             let (neighbours, free) = (&frame.neighbours, &frame.free_surface);
-            (rhs[..nf].par_iter_mut().enumerate()).for_each_init(Vec::new, |scratch, (i, out)| {
+            (rhs[..nf]
+                .par_iter_mut()
+                .zip(alphas.par_iter_mut())
+                .enumerate())
+            .for_each_init(Vec::new, |scratch, (i, (out, alpha))| {
                 if !free[i] {
-                    *out = self.density_invariance(neighbours, free, i, dt, scratch);
+                    (*out, *alpha) = self.density_invariance(neighbours, free, i, dt, scratch);
                 }
             });
         }
         let sources = rhs.iter().filter(|&&b| b != 0.0).count();
         let rho = self.settings.rest_density;
-        // ‖b‖ of an rms density error SETTLED_DENSITY_ERROR over the rows with a source.
-        let settled = self.settings.density_relaxation * rho * SETTLED_DENSITY_ERROR / (dt * dt)
-            * (sources as f64).sqrt();
+        // ‖b‖ of an rms density error SETTLED_DENSITY_ERROR over the rows with a source,
+        // each row weighted by its α.
+        let weights = (rhs[..nf].iter().zip(&alphas))
+            .filter(|(b, _)| **b != 0.0)
+            .map(|(_, a)| a * a)
+            .sum::<f64>();
+        let settled = rho * SETTLED_DENSITY_ERROR / (dt * dt) * weights.sqrt();
         let source_norm = crate::pressure::norm(&rhs);
         if sources == 0 || source_norm <= settled {
             return Ok(vec![0.0; nf * D]);

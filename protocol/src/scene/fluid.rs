@@ -360,6 +360,17 @@ pub struct Fluid {
     #[serde(default = "default_density_relaxation")]
     #[schemars(range(min = 0.0, max = 1.0))]
     pub density_relaxation: f64,
+    /// The same relaxation coefficient on the interior rows that have wall particles among
+    /// their neighbours. Next to a wall the projected velocity drives the layer into it
+    /// faster than the lattice can make way (a dam break's floor rows: +1.3–1.7e-4 of
+    /// kernel-sum density per step, against 1.5e-5 in the bulk), so at one α those rows
+    /// settle 1.9 % denser than the lattice; this α restores them as fast as they crowd
+    /// (docs/free-surface-stability.md §2, "The floor layer"). In [0, 1]; 0 turns the
+    /// correction off on those rows. Default 5 × `density_relaxation` (0.05; off where
+    /// `density_relaxation` is 0 and this key is not given).
+    #[serde(default)]
+    #[schemars(range(min = 0.0, max = 1.0))]
+    pub wall_density_relaxation: Option<f64>,
     /// Limit pressure peaks in the projection: on first-order rows that are not on the free
     /// surface (truncated neighbourhoods: the free-surface band, thin sheets) the pressure
     /// a particle's gradient is taken relative to is capped at the largest pressure of its
@@ -446,6 +457,10 @@ fn default_shifting_coefficient() -> f64 {
 fn default_density_relaxation() -> f64 {
     0.01
 }
+/// `wall_density_relaxation` where the scene does not give it, as a multiple of
+/// `density_relaxation`: the wall rows crowd about ten times as fast as the bulk in a dam
+/// break, and 5 × α holds them within the bulk's error without an energy event (10 × had one).
+pub const WALL_DENSITY_RELAXATION_FACTOR: f64 = 5.0;
 fn default_wall_separation() -> f64 {
     0.0
 }
@@ -488,6 +503,7 @@ impl Default for Fluid {
             wall_separation: default_wall_separation(),
             shifting_coefficient: default_shifting_coefficient(),
             density_relaxation: default_density_relaxation(),
+            wall_density_relaxation: None,
             pressure_peak_limit: true,
             pressure_peak_pairs: false,
             collision_distance: default_collision_distance(),
@@ -518,6 +534,14 @@ pub fn parse_side(side: &str, dimension: usize) -> Option<(usize, f64)> {
 }
 
 impl Fluid {
+    /// α of the density-invariance correction on rows with wall neighbours: the scene's
+    /// `wall_density_relaxation`, or [`WALL_DENSITY_RELAXATION_FACTOR`] × `density_relaxation`.
+    pub fn wall_alpha(&self) -> f64 {
+        self.wall_density_relaxation
+            .unwrap_or(WALL_DENSITY_RELAXATION_FACTOR * self.density_relaxation)
+            .min(1.0)
+    }
+
     /// Whether the scene lists `effect`.
     pub fn has(&self, effect: Effect) -> bool {
         self.effects.contains(&effect)
@@ -605,6 +629,9 @@ impl Fluid {
             0.0,
             1.0,
         )?;
+        if let Some(alpha) = self.wall_density_relaxation {
+            check.within("fluid.wall_density_relaxation", alpha, 0.0, 1.0)?;
+        }
         check.within(
             "fluid.collision_distance",
             self.collision_distance,
