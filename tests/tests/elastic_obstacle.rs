@@ -9,9 +9,9 @@
 //! Ryzhakov et al. 2010; digitised from their figures, about ±2 mm): every step converges;
 //! the obstacle stays at rest until the front arrives and starts to move when theirs do
 //! (0.14–0.17 s); at t = 0.2 s its top is displaced downstream within the range of their
-//! values there, widened by the digitisation error: 41.7 mm measured against 30.3–41.7 mm
-//! (28.3–43.7 mm with the error; 42.4 mm before 9e7fb96, whose first guesses changed the
-//! round-off). Before the pressure-peak cap
+//! values there, widened by the digitisation error: 41.0 mm measured against 30.3–41.7 mm
+//! (28.3–43.7 mm with the error; 41.7 mm before the wall rows' density relaxation of
+//! fbca752, and 42.4 mm before 9e7fb96, whose first guesses changed the round-off). Before the pressure-peak cap
 //! (docs/free-surface-stability.md §2) the run gave 47.2–49.7 mm, and 61.4 mm at
 //! Δt = 5e-5 s; with it 46.3 mm at 5e-5 s (docs/hard-cases.md §8b). With the
 //! nested-dissection LU, which changes only round-off, 47.0 mm; with the option
