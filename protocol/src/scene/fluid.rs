@@ -362,7 +362,7 @@ pub struct Fluid {
     pub density_relaxation: f64,
     /// The same relaxation coefficient on the interior rows that have wall particles among
     /// their neighbours. Next to a wall the projected velocity drives the layer into it
-    /// faster than the lattice can make way (a dam break's floor rows: +1.3–1.7e-4 of
+    /// faster than the lattice can make way (a dam break's floor rows: +1.1–1.7e-4 of
     /// kernel-sum density per step, against 1.5e-5 in the bulk), so at one α those rows
     /// settle 1.9 % denser than the lattice; this α restores them as fast as they crowd
     /// (docs/free-surface-stability.md §2, "The floor layer"). In [0, 1]; 0 turns the
@@ -908,6 +908,35 @@ max = [1.15, 0.0]
                 (
                     "fluid.collision_restitution=1.5",
                     "fluid.collision_restitution",
+                ),
+            ],
+        );
+    }
+
+    #[test]
+    fn the_wall_rows_alpha_is_five_times_alpha_unless_the_scene_gives_it() {
+        let alpha = |overrides: &[&str]| parse(overrides).unwrap().fluid().unwrap().wall_alpha();
+        assert_eq!(alpha(&[]), 0.05);
+        assert_eq!(alpha(&["fluid.density_relaxation=0.0"]), 0.0);
+        assert_eq!(alpha(&["fluid.density_relaxation=0.5"]), 1.0);
+        assert_eq!(
+            alpha(&[
+                "fluid.density_relaxation=0.0",
+                "fluid.wall_density_relaxation=0.03"
+            ]),
+            0.03
+        );
+        test_support::assert_each_names_its_key(
+            TANK,
+            "tank.toml",
+            &[
+                (
+                    "fluid.wall_density_relaxation=-0.1",
+                    "fluid.wall_density_relaxation",
+                ),
+                (
+                    "fluid.wall_density_relaxation=1.5",
+                    "fluid.wall_density_relaxation",
                 ),
             ],
         );
