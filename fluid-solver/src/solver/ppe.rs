@@ -183,14 +183,18 @@ impl<const D: usize> FluidSolver<D> {
         let (nf, start) = (particles.fluid_count, particles.fictitious_start());
         let kernel = &self.settings.kernel;
         let of = neighbours.of(i);
-        if of.iter().any(|&j| {
+        // One pass over the neighbours: no source next to a body or the free surface, the
+        // wall rows' α next to a wall.
+        let mut walled = false;
+        for &j in of {
             let j = j as usize;
-            j >= start || (j < nf && free_surface[j])
-        }) {
-            return (0.0, 0.0);
+            if j >= start || (j < nf && free_surface[j]) {
+                return (0.0, 0.0);
+            }
+            walled |= j >= nf;
         }
         let alpha = match self.settings.wall_density_relaxation {
-            Some(wall) if of.iter().any(|&j| j as usize >= nf) => wall,
+            Some(wall) if walled => wall,
             _ => self.settings.density_relaxation,
         };
         if alpha == 0.0 {

@@ -363,11 +363,11 @@ pub struct Fluid {
     /// The same relaxation coefficient on the interior rows that have wall particles among
     /// their neighbours. Next to a wall the projected velocity drives the layer into it
     /// faster than the lattice can make way (a dam break's floor rows: +1.1–1.7e-4 of
-    /// kernel-sum density per step, against 1.5e-5 in the bulk), so at one α those rows
+    /// kernel-sum density per step, against 0.7–2.2e-5 in the bulk), so at one α those rows
     /// settle 1.9 % denser than the lattice; this α restores them as fast as they crowd
     /// (docs/free-surface-stability.md §2, "The floor layer"). In [0, 1]; 0 turns the
-    /// correction off on those rows. Default 5 × `density_relaxation` (0.05; off where
-    /// `density_relaxation` is 0 and this key is not given).
+    /// correction off on those rows. Default 5 × `density_relaxation`, at most 1 (0.05; off
+    /// where `density_relaxation` is 0 and this key is not given).
     #[serde(default)]
     #[schemars(range(min = 0.0, max = 1.0))]
     pub wall_density_relaxation: Option<f64>,
@@ -459,7 +459,8 @@ fn default_density_relaxation() -> f64 {
 }
 /// `wall_density_relaxation` where the scene does not give it, as a multiple of
 /// `density_relaxation`: the wall rows crowd about ten times as fast as the bulk in a dam
-/// break, and 5 × α holds them within the bulk's error without an energy event (10 × had one).
+/// break; 5 × α brings its volume error at 40 across from 1.19–1.29 % to 0.55–0.71 % with
+/// no energy event in four runs, where 10 × had one in two.
 pub const WALL_DENSITY_RELAXATION_FACTOR: f64 = 5.0;
 fn default_wall_separation() -> f64 {
     0.0
