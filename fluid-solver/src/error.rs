@@ -49,6 +49,20 @@ pub enum FluidError {
         bound: f64,
         detail: String,
     },
+    /// The total energy of a run that nothing supplies energy to rose past its limit.
+    #[error(
+        "step {step} (t = {time:.6} s): the total energy rose {percent:.2} % above its initial \
+         value, past `fluid.energy_rise_limit` = {limit} (a fraction of that value): nothing in \
+         a fluid-only scene without bodies supplies energy, so this is a numerical event \
+         (docs/free-surface-stability.md §4)",
+        percent = 100.0 * rise
+    )]
+    EnergyRise {
+        step: u64,
+        time: f64,
+        rise: f64,
+        limit: f64,
+    },
     /// A numerical failure, with the particles where it went wrong.
     #[error("{error}; {particles}")]
     Diagnosed {

@@ -122,6 +122,8 @@ fn integrate<const D: usize>(
     if scene.output.probes_every != Some(0) {
         output.write_probes(&solver)?;
     }
+    let energy_guard =
+        fluid_solver::safety::EnergyGuard::new(&solver, scene.fluid()?.energy_rise_limit);
     let started = std::time::Instant::now();
     let mut last_log = std::time::Instant::now();
     let fixed_steps = time.steps();
@@ -161,6 +163,13 @@ fn integrate<const D: usize>(
         progress.time = solver.time;
         if protocol::checkpoint::due(scene.output.probes_every.unwrap_or(1), solver.step) {
             output.write_probes(&solver)?;
+        }
+        if let Some(guard) = &energy_guard
+            && let Err(error) = solver.check_energy(guard)
+        {
+            // The probes up to and including this step are kept.
+            output.flush()?;
+            return Err(error.into());
         }
         output.maybe_write_fields(&solver)?;
         if last_log.elapsed().as_secs_f64() > scene.output.progress_seconds {

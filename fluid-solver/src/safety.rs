@@ -8,6 +8,10 @@
 //! A step past a limit stops the run with the limit, its value and the particle that sets
 //! it, instead of running on until a pressure solve fails far from the cause; fluid-only
 //! runs with `time.adaptive = true` take the smallest limit instead.
+//!
+//! An adaptive Δt also follows a flow that has blown up (a particle thrown at twenty times
+//! the flow's speed only shortens the step), so fluid-only runs without bodies also watch
+//! their total energy ([`EnergyGuard`]).
 
 use crate::error::FluidError;
 use crate::particles::Particles;
@@ -123,4 +127,93 @@ pub fn check<const D: usize>(
 
 fn rounded<const D: usize>(x: &[f64; D]) -> Vec<f64> {
     x.iter().map(|v| (v * 1e4).round() / 1e4).collect()
+}
+
+/// The energy guard of a fluid-only run without bodies (`fluid.energy_rise_limit`): with the
+/// walls at rest, nothing supplies energy to such a flow (gravity is conservative, viscosity
+/// and the collisions only take energy out), so a total energy above its initial value by
+/// more than the limit is a numerical event, not physics. Found on the dam break run past
+/// its scene's end, where a particle thrown at 22 m/s (the flow moves at 1–3 m/s) raised the
+/// energy fivefold while the adaptive Δt only shortened
+/// (docs/free-surface-stability.md §4).
+#[derive(Debug, Clone)]
+pub struct EnergyGuard {
+    /// E⁰, with the potential energy measured from the lowest fluid particle at the start.
+    initial: f64,
+    /// The lowest −g·x of the fluid particles at the start (the potential energy's datum).
+    datum: f64,
+    /// The largest allowed (E − E⁰)/E⁰.
+    limit: f64,
+}
+
+impl EnergyGuard {
+    /// The guard for the run starting from `solver`'s state, or `None` where it does not
+    /// apply: a limit of 0, a scene with bodies (they do work on the fluid), or no energy to
+    /// compare with (no gravity and the fluid at rest).
+    pub fn new<const D: usize>(solver: &crate::solver::FluidSolver<D>, limit: f64) -> Option<Self> {
+        if limit <= 0.0 || solver.stages.bodies.is_some() || solver.particles.fluid_count == 0 {
+            return None;
+        }
+        let g = gravity_of(solver);
+        let p = &solver.particles;
+        let datum = (0..p.fluid_count)
+            .map(|i| height(&g, &p.x(i)))
+            .fold(f64::INFINITY, f64::min);
+        let initial = total_energy(solver, &g, datum);
+        (initial > 0.0 && initial.is_finite()).then_some(Self {
+            initial,
+            datum,
+            limit,
+        })
+    }
+
+    /// (E − E⁰)/E⁰ of `solver`'s present state.
+    pub fn rise<const D: usize>(&self, solver: &crate::solver::FluidSolver<D>) -> f64 {
+        let g = gravity_of(solver);
+        (total_energy(solver, &g, self.datum) - self.initial) / self.initial
+    }
+
+    /// An error naming the step, the time and the rise when the energy is past the limit
+    /// (or not finite).
+    pub fn check<const D: usize>(
+        &self,
+        solver: &crate::solver::FluidSolver<D>,
+    ) -> Result<(), FluidError> {
+        let rise = self.rise(solver);
+        if rise <= self.limit {
+            return Ok(());
+        }
+        Err(FluidError::EnergyRise {
+            step: solver.step,
+            time: solver.time,
+            rise,
+            limit: self.limit,
+        })
+    }
+}
+
+fn gravity_of<const D: usize>(solver: &crate::solver::FluidSolver<D>) -> [f64; D] {
+    solver.stages.gravity.as_ref().map_or([0.0; D], |g| {
+        std::array::from_fn(|a| g.acceleration.get(a).copied().unwrap_or(0.0))
+    })
+}
+
+fn height<const D: usize>(g: &[f64; D], x: &[f64; D]) -> f64 {
+    (0..D).map(|a| -g[a] * x[a]).sum()
+}
+
+/// Σ ρ V (½ |u|² + (−g·x − datum)) over the fluid particles, summed in index order.
+fn total_energy<const D: usize>(
+    solver: &crate::solver::FluidSolver<D>,
+    g: &[f64; D],
+    datum: f64,
+) -> f64 {
+    let p = &solver.particles;
+    let rho = solver.settings.rest_density;
+    (0..p.fluid_count)
+        .map(|i| {
+            let u2: f64 = p.u(i).iter().map(|v| v * v).sum();
+            rho * p.volume[i] * (0.5 * u2 + height(g, &p.x(i)) - datum)
+        })
+        .sum()
 }

@@ -9,7 +9,7 @@ use crate::stages::{
 };
 use protocol::Geometry;
 use protocol::scene::Scene;
-use protocol::scene::fluid::{Effect, Fluid, WallContact, parse_side};
+use protocol::scene::fluid::{CollisionPartners, Effect, Fluid, WallContact, parse_side};
 
 /// Settings and stages from the `[fluid]` and `[scene]` sections.
 pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidError> {
@@ -72,6 +72,7 @@ pub fn settings_and_stages(scene: &Scene) -> Result<(Settings, Stages), FluidErr
         collisions: fluid.has(Effect::Collisions).then_some(Collisions {
             distance: fluid.collision_distance,
             restitution: fluid.collision_restitution,
+            solids_only: fluid.collision_partners == CollisionPartners::Solids,
         }),
     };
     Ok((settings, stages))

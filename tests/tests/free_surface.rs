@@ -195,8 +195,8 @@ fn check_dam_break(
 }
 
 /// Dam break, square column, 40 particles across: the front against Martin & Moyce (worst
-/// 8.8 % measured, at T = 2.87), the volume within issue #10's 1 % to T = 3 (0.71 %
-/// measured; 0.55–0.71 % at Δt = 1.98–2.02e-4 s, and 1.19–1.29 % before the wall rows'
+/// 8.2 % measured, at T = 2.87; 7.2–9.3 % at Δt = 1.98–2.02e-4 s), the volume within issue
+/// #10's 1 % to T = 3 (0.68 % measured; 0.56–0.68 % at those steps, and 1.19–1.29 % before the wall rows'
 /// own density relaxation, docs/free-surface-stability.md §2 "The floor layer"), the
 /// energy within the issue's 1 % of its initial value to T = 3 (+0.65 % measured; before the pressure-peak cap tip events after
 /// T = 2.5 raised it to +1.15 %, and in two of five runs at Δt = 1.98–2.02e-4 s by 5–87 %).
@@ -204,6 +204,62 @@ fn check_dam_break(
 fn dam_break_front_follows_martin_and_moyce() {
     let (surge, rows) = dam_break(40);
     check_dam_break(40, &surge, &rows, 0.01, 0.01);
+}
+
+/// A fluid-only run whose total energy rises past `fluid.energy_rise_limit` stops with an
+/// error naming the step, the rise, the key and the fastest particles, and keeps its probes
+/// up to that step. The 20-across dam break gains 0.2 % of its energy in its first 0.04 s
+/// (the density correction's budget, docs/free-surface-stability.md §2), so a limit of
+/// 0.1 % must stop it there, while its own default of 10 % lets every dam break above run
+/// to its end. The rise is recomputed from the probes (datum: the lowest fluid particle,
+/// d/2 above the floor, at the start).
+#[test]
+fn an_energy_rise_past_its_limit_stops_a_fluid_only_run() {
+    let a = 0.05715;
+    let spacing = a / 20.0;
+    let out = output_dir(&unique_run_id("dam-break-energy-limit"));
+    let result = Command::new(bin("fluid-solver"))
+        .arg("--standalone")
+        .arg("--scene")
+        .arg(repo_root().join("scenes/dam-break.toml"))
+        .arg("--out")
+        .arg(&out)
+        .args(["--set", "output.fields_every=0"])
+        .args(["--set", &format!("scene.spacing={spacing}")])
+        .args(["--set", "time.step=4.0e-4", "--set", "time.end=0.1"])
+        .args(["--set", "fluid.energy_rise_limit=0.001"])
+        .output()
+        .expect("fluid-solver starts");
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(!result.status.success(), "the run went on:\n{stderr}");
+    for needle in [
+        "the total energy rose",
+        "`fluid.energy_rise_limit` = 0.001",
+        "numerical event",
+        "fastest fluid particles fluid particle",
+    ] {
+        assert!(stderr.contains(needle), "no '{needle}' in:\n{stderr}");
+    }
+    let rows = read_csv(&out.join("fluid-probes.csv"));
+    let time = column(&rows, "time");
+    let kinetic = column(&rows, "kinetic_energy");
+    let potential = column(&rows, "potential_energy");
+    // Σ m g (y − d/2) = P − M g d/2, with M g = P⁰ / (a/2) for the column at rest.
+    let datum = potential[0] * (0.5 * spacing) / (0.5 * a);
+    let energy: Vec<f64> = (0..rows.len())
+        .map(|k| kinetic[k] + potential[k] - datum)
+        .collect();
+    let rise = |k: usize| (energy[k] - energy[0]) / energy[0];
+    let last = rows.len() - 1;
+    println!(
+        "stopped at t = {:.4} s, energy rise {:+.3} % (row before {:+.3} %)",
+        time[last],
+        100.0 * rise(last),
+        100.0 * rise(last - 1)
+    );
+    assert!(time[last] < 0.1, "the run reached its end");
+    assert!(rise(last) > 0.001 && rise(last) < 0.0015);
+    assert!((0..last).all(|k| rise(k) <= 0.001));
 }
 
 /// The same dam break with the multigrid pressure preconditioner, to T = 1.5: a flow whose
@@ -247,6 +303,10 @@ fn dam_break_with_the_multigrid_preconditioner_follows_martin_and_moyce() {
 /// With the wall rows' density relaxation (§2, "The floor layer") 80 across stopped on a
 /// tip event at T = 2.35 (and at T = 2.12 and 3.02 with the wall α at 0.01 and 0.03); with
 /// `collisions` it ran to the end, volume 0.27 %, energy +0.25 %, but 14.7 % ahead at T = 2.87.
+/// With the scene's rebounds off the walls only (`fluid.collision_partners = "solids"`) five
+/// of five runs at Δt = 0.98–1.02e-4 s reach the end (energy ≤ +0.43 %, volume ≤ 0.39 %),
+/// but the front leads Martin & Moyce by 7.8–11.9 % at worst and 40 and 80 across part by
+/// 3.2–4.7 % (docs/free-surface-stability.md §2, "Rebounds off the walls only").
 #[test]
 #[ignore = "full resolution, ~20 min"]
 fn dam_break_converges_between_40_and_80_across() {

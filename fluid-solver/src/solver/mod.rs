@@ -193,6 +193,14 @@ impl<const D: usize> FluidSolver<D> {
         )
     }
 
+    /// The energy guard's check after a fluid-only step (`fluid.energy_rise_limit`), with
+    /// the fastest fluid particles named when it fails.
+    pub fn check_energy(&self, guard: &crate::safety::EnergyGuard) -> Result<(), FluidError> {
+        guard
+            .check(self)
+            .map_err(|error| self.diagnose(error, None))
+    }
+
     /// One fluid-only step of size `dt`: the bodies keep their velocities and positions.
     pub fn step(&mut self, dt: f64) -> Result<(), FluidError> {
         let info = protocol::StepInfo {
@@ -429,6 +437,7 @@ impl<const D: usize> FluidSolver<D> {
             FluidError::NotConverged { .. }
                 | FluidError::NonFinite { .. }
                 | FluidError::Factorisation { .. }
+                | FluidError::EnergyRise { .. }
         ) {
             return error;
         }

@@ -41,25 +41,35 @@
 //! blowing up at T = 2.3; the price is a front that runs ahead late in the run, because a
 //! collision hands the trailing particle's momentum to the one ahead
 //! (`docs/free-surface-stability.md` §2).
+//!
+//! With `fluid.collision_partners = "solids"` only the rebounds off wall and body
+//! particles are kept. The dam break's remaining failures at 80 particles across were
+//! interior particles crossing the floor's face, which the rebounds stop; the fluid pairs'
+//! exchange, which makes the front lead, is left out (the dam-break scene's setting).
 
 use crate::neighbours::Neighbours;
 use crate::particles::Particles;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-/// Collision settings (`fluid.collision_distance`, `fluid.collision_restitution`).
+/// Collision settings (`fluid.collision_distance`, `fluid.collision_restitution`,
+/// `fluid.collision_partners`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Collisions {
     /// Pairs closer than this fraction of the spacing collide.
     pub distance: f64,
     /// Coefficient of restitution e of a collision, in [0, 1].
     pub restitution: f64,
+    /// Rebounds off wall and body particles only; fluid pairs are left alone
+    /// (`fluid.collision_partners = "solids"`; false in checkpoints written before it).
+    #[serde(default)]
+    pub solids_only: bool,
 }
 
 impl Collisions {
     /// Resolves the collisions of the fluid particles at xⁿ (`particles`, with the step's
     /// neighbour lists) in the projected velocities `velocity` (`fluid × D`), with each
-    /// other, with the wall particles (at rest) and with the fictitious particles moving at
+    /// other (unless `solids_only`), with the wall particles (at rest) and with the fictitious particles moving at
     /// `body_velocity` (`fictitious × D`; empty without bodies); returns how many fluid
     /// particles took part.
     pub fn apply<const D: usize>(
@@ -86,6 +96,9 @@ impl Collisions {
                 for &j in neighbours.of(i) {
                     let j = j as usize;
                     let (partner, weight) = if j < nf {
+                        if self.solids_only {
+                            continue;
+                        }
                         (&projected[j * D..(j + 1) * D], share)
                     } else if j < start {
                         (&at_rest[..], 2.0 * share)
@@ -145,6 +158,7 @@ mod tests {
         Collisions {
             distance: 0.7,
             restitution: 0.2,
+            solids_only: false,
         }
     }
 
@@ -224,5 +238,27 @@ mod tests {
         assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u, &[]), 1);
         assert!((u[1] - 0.2).abs() < 1e-12);
         assert_eq!(u[0], 0.5);
+    }
+
+    /// With `solids_only` an approaching close fluid pair keeps its velocities, and a fluid
+    /// particle still rebounds off a wall particle exactly as with every partner.
+    #[test]
+    fn with_solids_only_fluid_pairs_pass_and_walls_still_rebound() {
+        let collisions = Collisions {
+            solids_only: true,
+            ..standard()
+        };
+        let (p, mut u) = pair(0.5e-2, [1.0, 0.3], [-0.5, -0.1]);
+        let before = u.clone();
+        let n = Neighbours::build(&p, 2.6e-2);
+        assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u, &[]), 0);
+        assert_eq!(u, before);
+        let (p, n) = fluid_next_to([0.0, -0.5e-2], Kind::Wall);
+        let mut u = vec![0.5, -1.0];
+        let mut all = u.clone();
+        assert_eq!(collisions.apply(&p, &n, 1.0e-2, &mut u, &[]), 1);
+        assert_eq!(standard().apply(&p, &n, 1.0e-2, &mut all, &[]), 1);
+        assert!((u[1] - 0.2).abs() < 1e-12);
+        assert_eq!(u, all);
     }
 }

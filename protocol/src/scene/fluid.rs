@@ -73,6 +73,23 @@ pub enum WallContact {
     Attached,
 }
 
+/// Which partners a fluid particle collides with (`fluid.collision_partners`, effect
+/// `collisions`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum CollisionPartners {
+    /// Other fluid particles (momentum-conserving pairs) and wall and body particles
+    /// (rebounds). Default.
+    #[default]
+    All,
+    /// Wall and body particles only: a fluid particle closer than the collision distance
+    /// to one rebounds off it, and fluid pairs are left to the pressure. It keeps fluid
+    /// particles out of the walls without handing a trailing particle's momentum to the
+    /// one ahead, which makes a surge front lead (docs/free-surface-stability.md §2,
+    /// "Rebounds off the walls only").
+    Solids,
+}
+
 /// How the lagged LU of the pressure Poisson equation pivots.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
@@ -399,6 +416,20 @@ pub struct Fluid {
     #[serde(default = "default_collision_restitution")]
     #[schemars(range(min = 0.0, max = 1.0))]
     pub collision_restitution: f64,
+    /// Fluid-only runs without bodies stop with an error when the total energy (kinetic +
+    /// potential, measured from the lowest fluid particle at the start) rises above its
+    /// initial value by more than this fraction of it: nothing supplies energy to such a
+    /// flow, so the rise is a numerical event (an adaptive Δt would otherwise follow a
+    /// blown-up flow at ever shorter steps). The initial value is that of the state the run
+    /// starts or resumes from. In [0, 100]; 0 turns the check off; coupled runs and scenes
+    /// with bodies are not checked. Default 0.1.
+    #[serde(default = "default_energy_rise_limit")]
+    #[schemars(range(min = 0.0, max = 100.0))]
+    pub energy_rise_limit: f64,
+    /// `collisions`: which particles a fluid particle collides with: `all` (fluid, wall and
+    /// body particles; default) or `solids` (wall and body particles only).
+    #[serde(default)]
+    pub collision_partners: CollisionPartners,
     /// Reciprocal condition number of the SPH(2) moment matrix below which a particle falls
     /// back to the first-order corrected operators. Default 1e-6.
     #[serde(default = "default_conditioning_floor")]
@@ -465,6 +496,10 @@ pub const WALL_DENSITY_RELAXATION_FACTOR: f64 = 5.0;
 fn default_wall_separation() -> f64 {
     0.0
 }
+fn default_energy_rise_limit() -> f64 {
+    0.1
+}
+
 fn default_collision_distance() -> f64 {
     0.7
 }
@@ -509,6 +544,8 @@ impl Default for Fluid {
             pressure_peak_pairs: false,
             collision_distance: default_collision_distance(),
             collision_restitution: default_collision_restitution(),
+            collision_partners: CollisionPartners::default(),
+            energy_rise_limit: default_energy_rise_limit(),
             conditioning_floor: default_conditioning_floor(),
         }
     }
@@ -633,6 +670,12 @@ impl Fluid {
         if let Some(alpha) = self.wall_density_relaxation {
             check.within("fluid.wall_density_relaxation", alpha, 0.0, 1.0)?;
         }
+        check.within(
+            "fluid.energy_rise_limit",
+            self.energy_rise_limit,
+            0.0,
+            100.0,
+        )?;
         check.within(
             "fluid.collision_distance",
             self.collision_distance,
@@ -892,6 +935,12 @@ max = [1.15, 0.0]
             (fluid.collision_distance, fluid.collision_restitution),
             (0.7, 0.2)
         );
+        assert_eq!(fluid.collision_partners, super::CollisionPartners::All);
+        let solids = parse(&["fluid.collision_partners=\"solids\""]).unwrap();
+        assert_eq!(
+            solids.fluid().unwrap().collision_partners,
+            super::CollisionPartners::Solids
+        );
     }
 
     #[test]
@@ -909,6 +958,10 @@ max = [1.15, 0.0]
                 (
                     "fluid.collision_restitution=1.5",
                     "fluid.collision_restitution",
+                ),
+                (
+                    "fluid.collision_partners=\"fluid\"",
+                    "fluid.collision_partners",
                 ),
             ],
         );
