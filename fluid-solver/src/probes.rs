@@ -50,25 +50,12 @@ impl Probes {
     pub fn measure<const D: usize>(&mut self, solver: &FluidSolver<D>) -> Measures {
         let p = &solver.particles;
         let nf = p.fluid_count;
-        let rho = solver.settings.rest_density;
-        let g: Vec<f64> = solver
-            .stages
-            .gravity
-            .as_ref()
-            .map_or(vec![0.0; D], |g| g.acceleration.clone());
-        let (max_speed, kinetic, potential) = ordered_fold(
-            nf,
-            (0.0, 0.0, 0.0),
-            |i| {
-                let u = p.u(i);
-                let x = p.x(i);
-                let u2: f64 = u.iter().map(|v| v * v).sum();
-                let m = rho * p.volume[i];
-                let height: f64 = (0..D).map(|a| -g[a] * x[a]).sum();
-                Some((u2.sqrt(), 0.5 * m * u2, m * height))
-            },
-            |a, b| (a.0.max(b.0), a.1 + b.1, a.2 + b.2),
-        );
+        let Energies {
+            max_speed,
+            kinetic,
+            potential,
+            ..
+        } = energies(solver);
         let neighbours = Neighbours::build(p, solver.settings.kernel.support_radius());
         let stencil = Stencil {
             particles: p,
@@ -129,6 +116,50 @@ impl Probes {
         }
         Measures { names, values }
     }
+}
+
+/// The fluid particles' largest speed, kinetic energy Σ ½ ρ V |u|², potential energy
+/// Σ ρ V (−g · x) (datum x = 0) and mass Σ ρ V, each summed in index order.
+pub(crate) struct Energies {
+    pub max_speed: f64,
+    pub kinetic: f64,
+    pub potential: f64,
+    pub mass: f64,
+}
+
+/// [`Energies`] of `solver`'s fluid particles (the probes' columns and the energy guard).
+pub(crate) fn energies<const D: usize>(solver: &FluidSolver<D>) -> Energies {
+    let p = &solver.particles;
+    let rho = solver.settings.rest_density;
+    let g = gravity(solver);
+    let (max_speed, kinetic, potential, mass) = ordered_fold(
+        p.fluid_count,
+        (0.0, 0.0, 0.0, 0.0),
+        |i| {
+            let u2: f64 = p.u(i).iter().map(|v| v * v).sum();
+            let m = rho * p.volume[i];
+            Some((u2.sqrt(), 0.5 * m * u2, m * height(&g, &p.x(i)), m))
+        },
+        |a, b| (a.0.max(b.0), a.1 + b.1, a.2 + b.2, a.3 + b.3),
+    );
+    Energies {
+        max_speed,
+        kinetic,
+        potential,
+        mass,
+    }
+}
+
+/// The gravity stage's acceleration (zero without it).
+pub(crate) fn gravity<const D: usize>(solver: &FluidSolver<D>) -> [f64; D] {
+    solver.stages.gravity.as_ref().map_or([0.0; D], |g| {
+        std::array::from_fn(|a| g.acceleration.get(a).copied().unwrap_or(0.0))
+    })
+}
+
+/// −g · x: the height above the datum x = 0 times |g|.
+pub(crate) fn height<const D: usize>(g: &[f64; D], x: &[f64; D]) -> f64 {
+    (0..D).map(|a| -g[a] * x[a]).sum()
 }
 
 /// Mean Σ_j V_j W_ij (self included) of the fluid particles neither on the free surface nor

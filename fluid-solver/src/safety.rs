@@ -140,7 +140,8 @@ fn rounded<const D: usize>(x: &[f64; D]) -> Vec<f64> {
 pub struct EnergyGuard {
     /// E⁰, with the potential energy measured from the lowest fluid particle at the start.
     initial: f64,
-    /// The lowest −g·x of the fluid particles at the start (the potential energy's datum).
+    /// The potential energy of the whole fluid mass at the datum: M × (the lowest −g·x of
+    /// the fluid particles at the start).
     datum: f64,
     /// The largest allowed (E − E⁰)/E⁰.
     limit: f64,
@@ -154,12 +155,14 @@ impl EnergyGuard {
         if limit <= 0.0 || solver.stages.bodies.is_some() || solver.particles.fluid_count == 0 {
             return None;
         }
-        let g = gravity_of(solver);
+        let g = crate::probes::gravity(solver);
         let p = &solver.particles;
-        let datum = (0..p.fluid_count)
-            .map(|i| height(&g, &p.x(i)))
+        let lowest = (0..p.fluid_count)
+            .map(|i| crate::probes::height(&g, &p.x(i)))
             .fold(f64::INFINITY, f64::min);
-        let initial = total_energy(solver, &g, datum);
+        let now = crate::probes::energies(solver);
+        let datum = now.mass * lowest;
+        let initial = now.kinetic + now.potential - datum;
         (initial > 0.0 && initial.is_finite()).then_some(Self {
             initial,
             datum,
@@ -169,8 +172,8 @@ impl EnergyGuard {
 
     /// (E − E⁰)/E⁰ of `solver`'s present state.
     pub fn rise<const D: usize>(&self, solver: &crate::solver::FluidSolver<D>) -> f64 {
-        let g = gravity_of(solver);
-        (total_energy(solver, &g, self.datum) - self.initial) / self.initial
+        let now = crate::probes::energies(solver);
+        (now.kinetic + now.potential - self.datum - self.initial) / self.initial
     }
 
     /// An error naming the step, the time and the rise when the energy is past the limit
@@ -190,30 +193,4 @@ impl EnergyGuard {
             limit: self.limit,
         })
     }
-}
-
-fn gravity_of<const D: usize>(solver: &crate::solver::FluidSolver<D>) -> [f64; D] {
-    solver.stages.gravity.as_ref().map_or([0.0; D], |g| {
-        std::array::from_fn(|a| g.acceleration.get(a).copied().unwrap_or(0.0))
-    })
-}
-
-fn height<const D: usize>(g: &[f64; D], x: &[f64; D]) -> f64 {
-    (0..D).map(|a| -g[a] * x[a]).sum()
-}
-
-/// Σ ρ V (½ |u|² + (−g·x − datum)) over the fluid particles, summed in index order.
-fn total_energy<const D: usize>(
-    solver: &crate::solver::FluidSolver<D>,
-    g: &[f64; D],
-    datum: f64,
-) -> f64 {
-    let p = &solver.particles;
-    let rho = solver.settings.rest_density;
-    (0..p.fluid_count)
-        .map(|i| {
-            let u2: f64 = p.u(i).iter().map(|v| v * v).sum();
-            rho * p.volume[i] * (0.5 * u2 + height(g, &p.x(i)) - datum)
-        })
-        .sum()
 }

@@ -416,6 +416,10 @@ pub struct Fluid {
     #[serde(default = "default_collision_restitution")]
     #[schemars(range(min = 0.0, max = 1.0))]
     pub collision_restitution: f64,
+    /// `collisions`: which particles a fluid particle collides with: `all` (fluid, wall and
+    /// body particles; default) or `solids` (wall and body particles only).
+    #[serde(default)]
+    pub collision_partners: CollisionPartners,
     /// Fluid-only runs without bodies stop with an error when the total energy (kinetic +
     /// potential, measured from the lowest fluid particle at the start) rises above its
     /// initial value by more than this fraction of it: nothing supplies energy to such a
@@ -426,10 +430,6 @@ pub struct Fluid {
     #[serde(default = "default_energy_rise_limit")]
     #[schemars(range(min = 0.0, max = 100.0))]
     pub energy_rise_limit: f64,
-    /// `collisions`: which particles a fluid particle collides with: `all` (fluid, wall and
-    /// body particles; default) or `solids` (wall and body particles only).
-    #[serde(default)]
-    pub collision_partners: CollisionPartners,
     /// Reciprocal condition number of the SPH(2) moment matrix below which a particle falls
     /// back to the first-order corrected operators. Default 1e-6.
     #[serde(default = "default_conditioning_floor")]
@@ -963,6 +963,8 @@ max = [1.15, 0.0]
                     "fluid.collision_partners=\"fluid\"",
                     "fluid.collision_partners",
                 ),
+                ("fluid.energy_rise_limit=-0.1", "fluid.energy_rise_limit"),
+                ("fluid.energy_rise_limit=101", "fluid.energy_rise_limit"),
             ],
         );
     }
